@@ -1,0 +1,1 @@
+"""Wire protocol between host and amplifier. Knows nothing of control."""

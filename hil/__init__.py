@@ -1,0 +1,11 @@
+"""Hardware-in-the-loop position/force control of a 1-DOF rotary gripper.
+
+Subpackages: ``control`` (DOB, RFOB, filters, position/force/hybrid control,
+MRS, excitation), ``estimation`` (sliding-window impedance regression),
+``adaptation`` (alpha blending of two demonstrations), ``sim`` (plant, samples,
+simulated amplifier), ``drivers`` (transports, amplifier driver), ``runtime``
+(fixed-rate scheduler, supervisor, recorder hand-off), ``experiments`` (the
+paper's Section III harness).
+"""
+
+__version__ = "0.1.0"

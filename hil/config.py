@@ -1,0 +1,112 @@
+"""TOML configuration: pydantic models validated at load time.
+
+Every error names the file, the dotted key and the allowed range, e.g.::
+
+    configs/gains.toml: key 'position.k_pos_per_s2': must be > 0 and <= 1e+07, got -5
+
+Models forbid unknown keys so a misspelled key is an error, not a silent default.
+"""
+
+from __future__ import annotations
+
+import tomllib
+from pathlib import Path
+from typing import Any, TypeVar
+
+import annotated_types
+from pydantic import BaseModel, ConfigDict, ValidationError
+
+from hil.errors import ConfigError
+
+CONFIG_DIR = Path(__file__).resolve().parent.parent / "configs"
+
+M = TypeVar("M", bound=BaseModel)
+
+
+class StrictModel(BaseModel):
+    """Base for config sections: unknown keys are errors, values are not coerced from strings."""
+
+    model_config = ConfigDict(extra="forbid", strict=False, frozen=True)
+
+
+def _field_range(model: type[BaseModel], loc: tuple[Any, ...]) -> str:
+    """Describe the constraints on the field at ``loc`` ("> 0 and <= 1e+07"), or ''."""
+    current: Any = model
+    field = None
+    for part in loc:
+        if isinstance(part, int) or current is None:
+            continue
+        fields = getattr(current, "model_fields", None)
+        if not fields or part not in fields:
+            return ""
+        field = fields[part]
+        ann = field.annotation
+        # descend into nested models, dict[str, Model] and list[Model]
+        nxt = None
+        for cand in (ann, *getattr(ann, "__args__", ())):
+            if isinstance(cand, type) and issubclass(cand, BaseModel):
+                nxt = cand
+        current = nxt
+    if field is None:
+        return ""
+    parts = []
+    for meta in field.metadata:
+        for attr, sym in (("gt", ">"), ("ge", ">="), ("lt", "<"), ("le", "<=")):
+            if isinstance(meta, getattr(annotated_types, attr.capitalize())):
+                parts.append(f"{sym} {getattr(meta, attr):g}")
+    if parts:
+        return " and ".join(parts)
+    if field.annotation is not None:
+        return f"of type {getattr(field.annotation, '__name__', str(field.annotation))}"
+    return ""
+
+
+def format_validation_error(path: str | Path, model: type[BaseModel], err: ValidationError) -> str:
+    """One line per problem: file, dotted key, allowed range and the value given."""
+    lines = []
+    for e in err.errors():
+        key = ".".join(str(p) for p in e["loc"]) or "<top level>"
+        kind = e["type"]
+        if kind == "missing":
+            rng = _field_range(model, e["loc"])
+            what = "is missing" + (f" (must be {rng})" if rng else "")
+        elif kind == "extra_forbidden":
+            what = "is not a known key (misspelled?)"
+        else:
+            rng = _field_range(model, e["loc"])
+            what = f"must be {rng}" if rng else e["msg"].lower()
+            what += f", got {e.get('input')!r}"
+        lines.append(f"{path}: key '{key}': {what}")
+    return "\n".join(lines)
+
+
+def read_toml(path: str | Path) -> dict[str, Any]:
+    """Parse a TOML file, turning I/O and syntax errors into ConfigError naming the file."""
+    p = Path(path)
+    try:
+        with p.open("rb") as fh:
+            return tomllib.load(fh)
+    except FileNotFoundError:
+        raise ConfigError(f"{p}: no such config file") from None
+    except tomllib.TOMLDecodeError as exc:
+        raise ConfigError(f"{p}: not valid TOML: {exc}") from None
+    except OSError as exc:
+        raise ConfigError(f"{p}: cannot read: {exc.strerror}") from None
+
+
+def validate(model: type[M], data: dict[str, Any], path: str | Path = "<config>") -> M:
+    """Validate ``data`` against ``model``; errors become ConfigError naming file and key."""
+    try:
+        return model.model_validate(data)
+    except ValidationError as err:
+        raise ConfigError(format_validation_error(path, model, err)) from None
+
+
+def load(model: type[M], path: str | Path, section: str | None = None) -> M:
+    """Load ``path`` (optionally one top-level ``section`` of it) into ``model``."""
+    data = read_toml(path)
+    if section is not None:
+        if section not in data:
+            raise ConfigError(f"{path}: missing section [{section}]")
+        data = data[section]
+    return validate(model, data, path)

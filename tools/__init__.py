@@ -1,0 +1,1 @@
+"""The ``hil`` command: one module per subcommand, each thin over hil's API."""
