@@ -65,10 +65,14 @@ def _json_default(obj: Any) -> Any:
     raise TypeError(f"{type(obj).__name__} is not JSON serialisable")
 
 
+# allow_nan=False: Foxglove's JSON parser rejects NaN; non-finite samples are written as
+# null (see _column) and metadata is sanitized. One encoder, built once: json.dumps with
+# options builds a new one per call, a third of the cost of a plot message.
+_ENCODER = json.JSONEncoder(default=_json_default, allow_nan=False, separators=(",", ":"))
+
+
 def _dumps(obj: Any) -> bytes:
-    # allow_nan=False: Foxglove's JSON parser rejects NaN; non-finite samples are
-    # written as null (see _column) and metadata must be finite.
-    return json.dumps(obj, default=_json_default, allow_nan=False, separators=(",", ":")).encode()
+    return _ENCODER.encode(obj).encode()
 
 
 def _sanitize(obj: Any) -> Any:
