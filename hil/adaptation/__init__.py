@@ -1,0 +1,1 @@
+"""Alpha blending of two demonstrations, eqs. (10)-(18)."""

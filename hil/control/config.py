@@ -1,0 +1,108 @@
+"""Controller configuration (configs/gains.toml): Table 1 of the paper plus the
+filter, excitation, estimator and adaptation settings, all in physical units."""
+
+from __future__ import annotations
+
+import math
+from pathlib import Path
+
+from pydantic import Field
+
+from hil.config import CONFIG_DIR, StrictModel, load
+from hil.errors import ConfigError
+
+DEFAULT_GAINS_PATH = CONFIG_DIR / "gains.toml"
+
+
+class PositionGains(StrictModel):
+    k_pos_per_s2: float = Field(22500.0, gt=0, le=1e8)
+    k_vel_per_s: float = Field(300.0, gt=0, le=1e5)
+
+
+class ForceGains(StrictModel):
+    k_for: float = Field(1.0, gt=0, le=100)
+
+
+class ObserverConfig(StrictModel):
+    nominal_inertia_kgm2: float = Field(1.3589e-5, gt=0, le=1.0)
+    dob_cutoff_rad_s: float = Field(800.0, gt=0, le=1e5)
+    # RFOB model: what it subtracts from the DOB so only the object's force is left.
+    rfob_inertia_error_kgm2: float = Field(0.0, ge=-1.0, le=1.0)
+    rfob_coulomb_friction_nm: float = Field(0.0, ge=0, le=10)
+    rfob_viscous_friction_nms_per_rad: float = Field(0.0, ge=0, le=10)
+    friction_smoothing_rad_s: float = Field(0.01, gt=0, le=100)
+
+
+class FeedbackConfig(StrictModel):
+    lowpass_hz: float = Field(50.0, gt=0, le=10000)
+
+
+class ExcitationConfig(StrictModel):
+    # Multisine of eq. (9); amplitude = scale * mean DOB output over the window, eq. (8).
+    frequencies_hz: list[float] = Field(default=[50.0, 60.0, 70.0, 80.0, 90.0, 100.0], min_length=1)
+    scale: float = Field(0.003, ge=0, le=10)
+    window_s: float = Field(0.1, gt=0, le=10)
+    # Control modes that inject it: "position", "force", "mrs", "adaptive".
+    modes: list[str] = Field(default=["mrs", "adaptive"])
+
+
+class EstimatorConfig(StrictModel):
+    window_s: float = Field(0.1, gt=0, le=10)
+    # Smallest accepted pivot of the Jacobi-scaled normal matrix (1 = orthogonal regressors).
+    min_relative_pivot: float = Field(1e-9, gt=0, lt=1)
+
+
+class AdaptationConfig(StrictModel):
+    den_min: float = Field(0.001, gt=0, le=10)
+    # Safety clamp on alpha_A (not in the paper): extrapolation beyond it is refused.
+    alpha_min: float = Field(-10.0, ge=-1000, le=0)
+    alpha_max: float = Field(11.0, ge=1, le=1000)
+
+
+class GainsConfig(StrictModel):
+    position: PositionGains = PositionGains()
+    force: ForceGains = ForceGains()
+    observer: ObserverConfig = ObserverConfig()
+    feedback: FeedbackConfig = FeedbackConfig()
+    excitation: ExcitationConfig = ExcitationConfig()
+    estimator: EstimatorConfig = EstimatorConfig()
+    adaptation: AdaptationConfig = AdaptationConfig()
+
+    def check_rate(self, rate_hz: float) -> None:
+        """Refuse loop rates at which these settings cannot work, saying why."""
+        if not (100.0 <= rate_hz <= 100_000.0):
+            raise ConfigError(f"loop rate {rate_hz:g} Hz: must be >= 100 and <= 100000 Hz")
+        period_s = 1.0 / rate_hz
+        g_t = self.observer.dob_cutoff_rad_s * period_s
+        if g_t > 1.0:
+            raise ConfigError(
+                f"loop rate {rate_hz:g} Hz is too slow for the DOB cutoff "
+                f"{self.observer.dob_cutoff_rad_s:g} rad/s: cutoff x period = {g_t:.2f} > 1.0; "
+                f"use >= {self.observer.dob_cutoff_rad_s:g} Hz or lower observer.dob_cutoff_rad_s"
+            )
+        f_max = max(self.excitation.frequencies_hz)
+        if f_max > rate_hz / 5.0:
+            raise ConfigError(
+                f"loop rate {rate_hz:g} Hz: excitation up to {f_max:g} Hz needs >= 5 samples "
+                f"a period, i.e. a rate >= {5 * f_max:g} Hz"
+            )
+        for name, window in (("estimator", self.estimator.window_s), ("excitation", self.excitation.window_s)):
+            if window * rate_hz < 8:
+                raise ConfigError(
+                    f"loop rate {rate_hz:g} Hz: {name}.window_s = {window:g} s holds fewer than "
+                    f"8 samples"
+                )
+        bad = set(self.excitation.modes) - {"position", "force", "mrs", "adaptive"}
+        if bad:
+            raise ConfigError(
+                f"excitation.modes: unknown mode(s) {sorted(bad)}; allowed: position, force, mrs, adaptive"
+            )
+        if self.feedback.lowpass_hz * 2 * math.pi * period_s > 1.0:
+            raise ConfigError(
+                f"loop rate {rate_hz:g} Hz is too slow for feedback.lowpass_hz = {self.feedback.lowpass_hz:g}"
+            )
+
+
+def load_gains(path: str | Path | None = None) -> GainsConfig:
+    """Load configs/gains.toml (or ``path``)."""
+    return load(GainsConfig, path or DEFAULT_GAINS_PATH)

@@ -1,0 +1,1 @@
+"""Sequential impedance estimation, eqs. (7)-(9)."""

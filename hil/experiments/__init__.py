@@ -1,0 +1,1 @@
+"""The paper's Section III experiments on the simulated bench."""
