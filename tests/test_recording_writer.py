@@ -55,7 +55,7 @@ def test_round_trip_is_lossless_and_self_describing(tmp_path):
     assert rec.summary == {"rmse_position_rad": 0.0123}
     assert rec.rate_hz == 1000.0 and rec.mode == "position" and rec.sample == "A"
     assert rec.units["x_cmd_rad"] == "rad" and rec.units["v_rad_s"] == "rad/s"
-    assert rec.units["est_k"] == "Nm/rad" and rec.units["late_us"] == "us"
+    assert rec.units["est_k"] == "N m/rad" and rec.units["late_us"] == "us"
     assert rec.metadata["software_version"] == hil.__version__
     assert rec.metadata["config"] == CONFIG
     assert rec.metadata["filters_hz"] == {"dob": 500.0, "rfob": 500.0}
@@ -90,7 +90,7 @@ def test_file_opens_with_the_mcap_library_and_has_plot_channel(tmp_path):
     assert json.loads(meta["hil.stop"]["summary_json"]) == {"rmse_position_rad": 0.0123}
     assert meta["hil.stop"]["stop_reason"] == "completed"
     schema = json.loads(summary.schemas[topics["/hil/samples"].schema_id].data)
-    assert schema["properties"]["f_cmd_nm"]["description"] == "unit: Nm"
+    assert schema["properties"]["f_cmd_nm"]["description"] == "unit: N m"
 
 
 @pytest.mark.timeout(30)

@@ -12,13 +12,15 @@ import numpy as np
 
 from hil.errors import UsageError
 
+# Spelling follows hil.control.method.OUT_UNITS ("N m", SI with a space).
+
 # Longest suffix first: "_rad_s2" must win over "_s2" and "_rad_s" over "_s".
 _SUFFIX_UNITS: tuple[tuple[str, str], ...] = (
     ("_rad_s2", "rad/s^2"),
     ("_rad_s", "rad/s"),
-    ("_nm_per_rad", "Nm/rad"),
+    ("_nm_per_rad", "N m/rad"),
     ("_rad", "rad"),
-    ("_nm", "Nm"),
+    ("_nm", "N m"),
     ("_hz", "Hz"),
     ("_us", "us"),
     ("_ns", "ns"),
@@ -35,11 +37,12 @@ _NAMED_UNITS: dict[str, str] = {
     "alpha_a": "1",
     "alpha_b": "1",
     "est_m": "kg m^2",
-    "est_d": "Nm s/rad",
-    "est_k": "Nm/rad",
-    "est_h": "Nm",
+    "est_d": "N m s/rad",
+    "est_k": "N m/rad",
+    "est_h": "N m",
     "est_ok": "bool",
-    "den": "1",
+    "est_status": "enum",
+    "den": "N m",
     "tick": "count",
     "seq": "count",
     "encoder_count": "count",
