@@ -1,0 +1,143 @@
+"""Config models of the runtime: ``configs/scheduler.toml`` and ``configs/safety.toml``.
+
+Both load through :func:`hil.config.load`, so a bad value is an error naming the file,
+the dotted key and the allowed range. Every value can be overridden per run with
+``model.model_copy(update={...})`` or by building the model directly.
+"""
+
+from __future__ import annotations
+
+from enum import StrEnum
+from pathlib import Path
+from typing import Annotated, Literal, TypeVar
+
+from pydantic import Field
+
+from hil.config import CONFIG_DIR, StrictModel, read_toml, validate
+from hil.errors import ConfigError
+
+SCHEDULER_TOML = CONFIG_DIR / "scheduler.toml"
+SAFETY_TOML = CONFIG_DIR / "safety.toml"
+
+M = TypeVar("M", bound=StrictModel)
+
+
+class OverrunPolicy(StrEnum):
+    """What the loop does with a tick whose deadline has already passed."""
+
+    # The late tick runs at once and is counted; deadlines stay on the original grid, so a
+    # stall is followed by a burst of back-to-back ticks until the loop is on time again.
+    RUN_LATE_AND_COUNT = "run_late_and_count"
+    # The slots whose deadlines passed are skipped (counted as skipped and as overruns) and
+    # the loop waits for the next future deadline. The controller then sees fewer steps than
+    # slots, i.e. its command timeline falls behind wall-clock by the skipped slots.
+    SKIP_TO_NEXT = "skip_to_next"
+
+
+class LoopConfig(StrictModel):
+    """``[scheduler]``: the fixed-rate loop."""
+
+    rate_hz: Annotated[float, Field(gt=0, le=20_000)] = 2000.0
+    spin_s: Annotated[float, Field(ge=0, le=0.01)] = 200e-6
+    late_threshold_periods: Annotated[float, Field(gt=0, le=10)] = 0.1
+    overrun_policy: OverrunPolicy = OverrunPolicy.RUN_LATE_AND_COUNT
+    max_consecutive_late_s: Annotated[float, Field(gt=0, le=60)] = 0.1
+
+    @property
+    def period_s(self) -> float:
+        return 1.0 / self.rate_hz
+
+    def max_consecutive_overruns(self, rate_hz: float | None = None) -> int:
+        """``max_consecutive_late_s`` as a tick count at ``rate_hz`` (at least 1)."""
+        rate = self.rate_hz if rate_hz is None else rate_hz
+        return max(1, int(round(self.max_consecutive_late_s * rate)))
+
+
+class RealtimeConfig(StrictModel):
+    """``[realtime]``: what the loop asks of the OS while it runs."""
+
+    mode: Literal["require", "best_effort", "off"] = "best_effort"
+    priority: Annotated[int, Field(ge=1, le=98)] = 40
+    cpus: list[Annotated[int, Field(ge=0, le=4095)]] = Field(default_factory=lambda: [1])
+    lock_memory: bool = True
+    freeze_gc: bool = True
+    max_rt_duration_s: Annotated[float, Field(gt=0, le=3600)] = 600.0
+
+
+class SchedulerConfig(StrictModel):
+    """The whole of ``configs/scheduler.toml``."""
+
+    scheduler: LoopConfig = Field(default_factory=LoopConfig)
+    realtime: RealtimeConfig = Field(default_factory=RealtimeConfig)
+
+
+class LimitsConfig(StrictModel):
+    """``[limits]``: joint-side force, position and torque limits."""
+
+    force_limit_nm: Annotated[float, Field(gt=0, le=100)] = 8.0
+    force_command_limit_nm: Annotated[float, Field(gt=0, le=100)] = 8.0
+    position_min_rad: Annotated[float, Field(ge=-10, le=10)] = -0.35
+    position_max_rad: Annotated[float, Field(ge=-10, le=10)] = 1.75
+    torque_limit_nm: Annotated[float, Field(gt=0, le=100)] = 10.0
+
+    def check(self, path: str | Path = "<limits>") -> LimitsConfig:
+        """Cross-field check (pydantic reports field ranges only); returns self."""
+        if not self.position_min_rad < self.position_max_rad:
+            raise ConfigError(
+                f"{path}: key 'limits.position_min_rad': must be < limits.position_max_rad "
+                f"({self.position_max_rad:g}), got {self.position_min_rad:g}"
+            )
+        return self
+
+
+class LinkWatchConfig(StrictModel):
+    """``[link]``: telemetry timeout and stale-sequence detection."""
+
+    telemetry_timeout_periods: Annotated[float, Field(ge=1, le=10_000)] = 3.0
+    stale_sequence_periods: Annotated[float, Field(ge=1, le=10_000)] = 3.0
+
+
+class EstimatorWatchConfig(StrictModel):
+    """``[estimator]``: estimator-health checks."""
+
+    unhealthy_s: Annotated[float, Field(gt=0, le=60)] = 0.5
+    warmup_s: Annotated[float, Field(ge=0, le=60)] = 0.2
+
+
+class SafetyConfig(StrictModel):
+    """The whole of ``configs/safety.toml``."""
+
+    limits: LimitsConfig = Field(default_factory=LimitsConfig)
+    link: LinkWatchConfig = Field(default_factory=LinkWatchConfig)
+    estimator: EstimatorWatchConfig = Field(default_factory=EstimatorWatchConfig)
+
+
+def _load_whole(model: type[M], path: str | Path | None, default: Path) -> M:
+    p = Path(path) if path is not None else default
+    return validate(model, read_toml(p), p)
+
+
+def load_scheduler_config(path: str | Path | None = None) -> SchedulerConfig:
+    """Load ``configs/scheduler.toml`` (or ``path``)."""
+    return _load_whole(SchedulerConfig, path, SCHEDULER_TOML)
+
+
+def load_safety_config(path: str | Path | None = None) -> SafetyConfig:
+    """Load ``configs/safety.toml`` (or ``path``)."""
+    cfg = _load_whole(SafetyConfig, path, SAFETY_TOML)
+    cfg.limits.check(path if path is not None else SAFETY_TOML)
+    return cfg
+
+
+__all__ = [
+    "OverrunPolicy",
+    "LoopConfig",
+    "RealtimeConfig",
+    "SchedulerConfig",
+    "LimitsConfig",
+    "LinkWatchConfig",
+    "EstimatorWatchConfig",
+    "SafetyConfig",
+    "load_scheduler_config",
+    "load_safety_config",
+]

@@ -1,0 +1,354 @@
+"""The recorder process: drains the hand-off ring and feeds a writer, outside the loop.
+
+:class:`RecorderProcess` starts a separate process (``spawn``: nothing of the loop's
+state, scheduling class or memory locks is inherited) that attaches to a
+:class:`~hil.runtime.handoff.ShmRing`, copies out whatever the loop has pushed every
+``poll_s`` and calls ``writer.write_block(records)``. On :meth:`RecorderProcess.close`
+it drains the ring to the last record, then calls ``writer.close(stop_reason, summary)``,
+so nothing pushed before a stop is lost. If the control process dies, the recorder
+notices (its parent changes), drains what is there and closes the writer with the stop
+reason ``"control process died"``.
+
+A writer is any picklable object with ``write_block(records: np.ndarray)`` and
+``close(stop_reason: str, summary: dict)`` (optionally ``open()``, called at start so
+that a bad path fails before the run): :class:`hil.recording.RunWriter` for MCAP, or
+:class:`RawRecordWriter` here (raw records, readable up to the last one after a crash).
+"""
+
+from __future__ import annotations
+
+import json
+import multiprocessing as mp
+import os
+import signal
+import time
+import traceback
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any, Protocol
+
+import numpy as np
+
+from hil.errors import RecordingError, UsageError
+from hil.runtime.handoff import RingSpec, ShmRing
+
+STOP_PARENT_DIED = "control process died"
+
+
+class RecordWriter(Protocol):
+    def write_block(self, records: np.ndarray) -> None: ...
+
+    def close(self, stop_reason: str, summary: dict) -> None: ...
+
+
+@dataclass(frozen=True)
+class RecorderReport:
+    """What the recorder process did: records written, ring drops, and any error."""
+
+    records_written: int
+    dropped: int
+    error: str | None
+    exitcode: int | None
+
+
+def _recorder_main(spec: RingSpec, writer: Any, conn: Any, poll_s: float,
+                   max_block: int, cpus: tuple[int, ...] | None) -> None:
+    # Ctrl-C goes to the whole process group; the loop process decides when to stop and
+    # this process must stay alive to drain the ring.
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
+    if cpus:
+        try:
+            os.sched_setaffinity(0, set(cpus))
+        except OSError:
+            pass  # affinity is a preference here, not a requirement
+    parent = os.getppid()
+    written = 0
+    ring = None
+    try:
+        ring = ShmRing.attach(spec)
+        opener = getattr(writer, "open", None)
+        if callable(opener):
+            opener()
+        conn.send(("ready", None))
+        while True:
+            block = ring.read_block(max_block)
+            if len(block):
+                writer.write_block(block)
+                written += len(block)
+                continue
+            try:
+                msg = conn.recv() if conn.poll(poll_s) else None
+            except EOFError:  # the control process is gone (its end of the pipe closed)
+                msg = ("died",)
+            if msg is not None and msg[0] == "close":
+                _, reason, summary = msg
+                while len(block := ring.read_block(max_block)):
+                    writer.write_block(block)
+                    written += len(block)
+                summary = dict(summary or {})
+                summary.setdefault("records_written", written)
+                summary.setdefault("dropped", ring.dropped)
+                writer.close(reason, summary)
+                conn.send(("done", written))
+                return
+            if (msg is not None and msg[0] == "died") or os.getppid() != parent:
+                while len(block := ring.read_block(max_block)):
+                    writer.write_block(block)
+                    written += len(block)
+                writer.close(STOP_PARENT_DIED, {"records_written": written,
+                                                "dropped": ring.dropped})
+                return
+    except BaseException as exc:  # report to the loop process, then leave
+        text = f"{type(exc).__name__}: {exc}\n{traceback.format_exc()}"
+        try:
+            conn.send(("error", text, written))
+        except OSError:
+            pass
+        try:
+            writer.close(f"recorder error: {type(exc).__name__}: {exc}", {"records_written":
+                                                                         written})
+        except Exception:
+            pass
+    finally:
+        if ring is not None:
+            ring.close()
+
+
+class RecorderProcess:
+    """Run a writer in its own process, fed from ``ring``; see the module docstring.
+
+    Parameters
+    ----------
+    ring:
+        The ring the loop pushes into (this process created it).
+    writer:
+        Picklable writer object, not yet opened (it is used in the child only).
+    poll_s:
+        How long the recorder sleeps when the ring is empty.
+    cpus:
+        CPUs the recorder runs on (e.g. those the loop is not pinned to); None = any.
+    """
+
+    def __init__(self, ring: ShmRing, writer: RecordWriter, *, poll_s: float = 0.002,
+                 max_block_records: int | None = None,
+                 cpus: tuple[int, ...] | list[int] | None = None) -> None:
+        if not poll_s > 0:
+            raise UsageError(f"poll_s must be > 0, got {poll_s!r}")
+        self.ring = ring
+        self.writer = writer
+        self.poll_s = float(poll_s)
+        self.max_block = int(max_block_records or max(1, ring.capacity // 2))
+        self.cpus = tuple(cpus) if cpus else None
+        self._ctx = mp.get_context("spawn")
+        self._conn = None
+        self._proc = None
+        self._report: RecorderReport | None = None
+        self._error: str | None = None
+
+    def start(self, timeout_s: float = 60.0) -> RecorderProcess:
+        """Start the process and wait until the writer is open (errors surface here)."""
+        if self._proc is not None:
+            raise UsageError("recorder process already started")
+        parent_conn, child_conn = self._ctx.Pipe(duplex=True)
+        self._conn = parent_conn
+        self._proc = self._ctx.Process(
+            target=_recorder_main, name="hil-recorder", daemon=True,
+            args=(self.ring.spec, self.writer, child_conn, self.poll_s, self.max_block,
+                  self.cpus))
+        self._proc.start()
+        child_conn.close()
+        if not parent_conn.poll(timeout_s):
+            self._kill()
+            raise RecordingError(f"recorder process did not start within {timeout_s:g} s")
+        try:
+            msg = parent_conn.recv()
+        except EOFError:
+            self._proc.join(5.0)
+            raise RecordingError(f"recorder process died at start (exit code "
+                                 f"{self._proc.exitcode})") from None
+        if msg[0] == "error":
+            self._proc.join(5.0)
+            raise RecordingError("recorder could not start: " + msg[1].splitlines()[0])
+        return self
+
+    @property
+    def alive(self) -> bool:
+        return self._proc is not None and self._proc.is_alive()
+
+    @property
+    def pid(self) -> int | None:
+        return None if self._proc is None else self._proc.pid
+
+    def close(self, stop_reason: str, summary: dict | None = None,
+              timeout_s: float = 60.0) -> RecorderReport:
+        """Mark the ring closed, let the recorder drain it and close the writer.
+
+        Idempotent: a second call returns the first report. Never raises for a recorder
+        failure; the report's ``error`` says what went wrong.
+        """
+        if self._report is not None:
+            return self._report
+        self.ring.close_producer()
+        written = 0
+        error: str | None = None
+        proc, conn = self._proc, self._conn
+        if proc is None or conn is None:
+            error = "recorder process was never started"
+        else:
+            try:
+                conn.send(("close", str(stop_reason), _plain(summary or {})))
+            except (OSError, BrokenPipeError):
+                pass  # the process is gone; the error message below says so
+            deadline = time.monotonic() + timeout_s
+            while True:
+                left = deadline - time.monotonic()
+                try:
+                    if left <= 0 or not conn.poll(min(left, 0.5)):
+                        if not proc.is_alive() or left <= 0:
+                            error = (f"recorder process exited with code {proc.exitcode} "
+                                     "before closing the recording" if not proc.is_alive()
+                                     else f"recorder did not finish within {timeout_s:g} s")
+                            break
+                        continue
+                    msg = conn.recv()
+                except (EOFError, OSError):
+                    proc.join(1.0)
+                    error = (f"recorder process exited with code {proc.exitcode} before "
+                             "closing the recording")
+                    break
+                if msg[0] == "done":
+                    written = int(msg[1])
+                    break
+                if msg[0] == "error":
+                    error = msg[1].splitlines()[0]
+                    written = int(msg[2])
+                    break
+            proc.join(timeout_s if error is None else 2.0)
+            if proc.is_alive():
+                self._kill()
+            conn.close()
+        self._report = RecorderReport(written, self.ring.dropped, error,
+                                      None if proc is None else proc.exitcode)
+        return self._report
+
+    def _kill(self) -> None:
+        if self._proc is not None and self._proc.is_alive():
+            self._proc.kill()  # this process's own child, by its handle
+            self._proc.join(5.0)
+
+    def __enter__(self) -> RecorderProcess:
+        if self._proc is None:
+            self.start()
+        return self
+
+    def __exit__(self, exc_type: Any, exc: Any, tb: Any) -> None:
+        if self._report is None:
+            reason = "normal" if exc_type is None else f"exception: {exc_type.__name__}"
+            self.close(reason, {})
+
+
+def _plain(obj: Any) -> Any:
+    """Summary values the pipe and a JSON writer both take: numpy scalars to Python."""
+    if isinstance(obj, dict):
+        return {str(k): _plain(v) for k, v in obj.items()}
+    if isinstance(obj, (list, tuple)):
+        return [_plain(v) for v in obj]
+    if isinstance(obj, np.generic):
+        return obj.item()
+    if isinstance(obj, np.ndarray):
+        return obj.tolist()
+    return obj
+
+
+# -- a raw writer: records as they are, readable to the last one after a crash ----------
+
+_RAW_MAGIC = "hil-raw-records-1"
+
+
+class RawRecordWriter:
+    """Append records to a raw file: one JSON header line, then the packed records.
+
+    Every block is written with one ``os.write`` (unbuffered), so after a SIGKILL the
+    file is readable up to the last whole record. ``close`` writes the stop reason and
+    summary to ``<path>.stop.json``. Read back with :func:`read_raw_records`.
+    """
+
+    def __init__(self, path: str | os.PathLike, *, force: bool = False) -> None:
+        self.path = Path(path)
+        self.force = force
+        if self.path.exists() and not force:
+            raise RecordingError(f"{self.path} already exists; pass force=True to overwrite it")
+        self._fd: int | None = None
+        self._dtype: np.dtype | None = None
+        self.n_records = 0
+
+    def __getstate__(self) -> dict:
+        if self._fd is not None:
+            raise RecordingError("an open RawRecordWriter cannot be moved to another process")
+        return self.__dict__.copy()
+
+    @property
+    def stop_path(self) -> Path:
+        return self.path.with_name(self.path.name + ".stop.json")
+
+    def open(self) -> None:
+        if self._fd is not None:
+            return
+        flags = os.O_WRONLY | os.O_CREAT | (os.O_TRUNC if self.force else os.O_EXCL)
+        try:
+            self._fd = os.open(self.path, flags, 0o644)
+        except FileExistsError:
+            raise RecordingError(f"{self.path} already exists") from None
+        except OSError as exc:
+            raise RecordingError(f"{self.path}: cannot create: {exc.strerror}") from None
+
+    def write_block(self, records: np.ndarray) -> None:
+        self.open()
+        if self._dtype is None:
+            self._dtype = records.dtype
+            header = {"format": _RAW_MAGIC, "dtype": [list(d) for d in records.dtype.descr]}
+            os.write(self._fd, (json.dumps(header) + "\n").encode())
+        elif records.dtype != self._dtype:
+            raise UsageError(f"records dtype changed from {self._dtype} to {records.dtype}")
+        os.write(self._fd, np.ascontiguousarray(records).tobytes())
+        self.n_records += len(records)
+
+    def close(self, stop_reason: str, summary: dict | None = None) -> None:
+        if self._fd is None:
+            self.open()
+        os.fsync(self._fd)
+        os.close(self._fd)
+        self._fd = -1  # closed; not None so it is not reopened
+        stop = {"stop_reason": stop_reason, "summary": _plain(summary or {}),
+                "n_records": self.n_records}
+        self.stop_path.write_text(json.dumps(stop, indent=1) + "\n")
+
+
+def read_raw_records(path: str | os.PathLike) -> tuple[np.ndarray, dict | None]:
+    """Records of a :class:`RawRecordWriter` file and its stop record (None if missing).
+
+    A torn last record (the writer was killed mid-write) is left out.
+    """
+    p = Path(path)
+    raw = p.read_bytes()
+    nl = raw.find(b"\n")
+    if nl < 0:
+        if not raw:
+            return np.empty(0, dtype=[("empty", "u1")]), _read_stop(p)
+        raise RecordingError(f"{p}: no header line (not a raw record file?)")
+    try:
+        header = json.loads(raw[:nl])
+    except json.JSONDecodeError:
+        raise RecordingError(f"{p}: header is not JSON (not a raw record file?)") from None
+    if header.get("format") != _RAW_MAGIC:
+        raise RecordingError(f"{p}: format {header.get('format')!r}, expected {_RAW_MAGIC!r}")
+    dtype = np.dtype([tuple(d) for d in header["dtype"]])
+    body = raw[nl + 1:]
+    n = len(body) // dtype.itemsize
+    records = np.frombuffer(body[: n * dtype.itemsize], dtype=dtype).copy()
+    return records, _read_stop(p)
+
+
+def _read_stop(p: Path) -> dict | None:
+    sp = p.with_name(p.name + ".stop.json")
+    return json.loads(sp.read_text()) if sp.exists() else None
