@@ -210,6 +210,8 @@ class EnumField(Field):
         self.enum = enum
         self.strict = strict
         self.valid = frozenset(int(m) for m in enum)
+        if strict:
+            self.raw_min, self.raw_max = min(self.valid), max(self.valid)
 
     def _encode(self, obj: Any, context: Any, path: Any) -> int:
         if isinstance(obj, str):
