@@ -114,10 +114,11 @@ def dbc_text(node_id: int = DEFAULT_NODE_ID) -> str:
 
 
 def write_dbc(path: Path = DBC_PATH, node_id: int = DEFAULT_NODE_ID) -> Path:
-    path.write_text(dbc_text(node_id), encoding="utf-8")
+    # Bytes, not text: cantools writes CRLF line ends (the DBC convention); keep them as is.
+    path.write_bytes(dbc_text(node_id).encode("utf-8"))
     return path
 
 
 def dbc_is_current(path: Path = DBC_PATH, node_id: int = DEFAULT_NODE_ID) -> bool:
     """True if ``path`` holds exactly what the definitions generate now."""
-    return path.exists() and path.read_text(encoding="utf-8") == dbc_text(node_id)
+    return path.exists() and path.read_bytes() == dbc_text(node_id).encode("utf-8")

@@ -219,12 +219,12 @@ def vectors_text() -> str:
 
 def write_vectors(path: Path = VECTORS_PATH) -> Path:
     path.parent.mkdir(parents=True, exist_ok=True)
-    path.write_text(vectors_text(), encoding="utf-8")
+    path.write_bytes(vectors_text().encode("utf-8"))
     return path
 
 
 def vectors_are_current(path: Path = VECTORS_PATH) -> bool:
-    return path.exists() and path.read_text(encoding="utf-8") == vectors_text()
+    return path.exists() and path.read_bytes() == vectors_text().encode("utf-8")
 
 
 def load_vectors(path: Path = VECTORS_PATH) -> dict[str, Any]:
