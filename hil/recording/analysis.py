@@ -1,0 +1,162 @@
+"""RMSE, figures and a text summary of a recording.
+
+One function computes the RMSE the tools store in a file's summary at the end of a
+run and the RMSE ``hil report`` computes from the file again, on the same channels:
+
+- position demonstrations/replays: ``x_fb_rad`` (the filtered encoder position the
+  controller feeds back) against ``ref_position_rad`` (the original command, eq. 19);
+- force: ``f_fb_nm`` (filtered RFOB force) against ``ref_force_nm`` (eq. 20);
+- ground truth when the run was simulated: ``true_position_rad`` / ``true_force_nm``.
+
+These are the definitions of hil.experiments.trial.TrialResult.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+
+from hil.errors import RecordingError
+from hil.recording.reader import Recording
+
+PRIMARY = {"position": ("x_fb_rad", "ref_position_rad", "true_position_rad", "rad"),
+           "force": ("f_fb_nm", "ref_force_nm", "true_force_nm", "N m")}
+
+
+def _rmse(a: np.ndarray, b: np.ndarray) -> float:
+    return float(np.sqrt(np.mean((np.asarray(a) - np.asarray(b)) ** 2)))
+
+
+def quantity_of(mode: str) -> str:
+    """"position" or "force": what a run of ``mode`` (or its demonstrations) is judged on."""
+    if mode in PRIMARY:
+        return mode
+    raise RecordingError(f"unknown demonstration mode {mode!r} (expected position or force)")
+
+
+def rmse_summary(log: np.ndarray, quantity: str) -> dict[str, float | str | int]:
+    """RMSE of the response against the reference command, measured and (if present) true."""
+    meas, ref, true, unit = PRIMARY[quantity_of(quantity)]
+    names = log.dtype.names or ()
+    for needed in (meas, ref):
+        if needed not in names:
+            raise RecordingError(f"recording has no {needed!r} channel: cannot compute the RMSE")
+    out: dict[str, float | str | int] = {"quantity": quantity, "unit": unit,
+                                         "n_samples": int(len(log))}
+    if len(log) == 0:
+        raise RecordingError("recording holds no samples: cannot compute the RMSE")
+    out["rmse_measured"] = _rmse(log[meas], log[ref])
+    if true in names:
+        out["rmse_true"] = _rmse(log[true], log[ref])
+    if "alpha_a" in names:
+        out["alpha_a_mean"] = float(np.mean(log["alpha_a"]))
+    return out
+
+
+def recording_quantity(rec: Recording) -> str:
+    """The quantity a recording is judged on: its own mode, or its demonstrations' mode."""
+    return quantity_of(rec.metadata.get("demo_mode") or rec.mode)
+
+
+def report_text(rec: Recording, stats: dict, stored: dict | None) -> str:
+    """A short plain-text summary of a recording and its RMSE."""
+    md = rec.metadata
+    q, unit = stats["quantity"], stats["unit"]
+    lines = [
+        f"{rec.path.name}: {rec.kind}, mode {md.get('mode')}, sample {md.get('sample')!r}, "
+        f"link {md.get('link')}",
+        f"  {rec.n_samples} samples at {rec.rate_hz:g} Hz ({rec.duration_s:.3f} s), "
+        f"stop reason: {rec.stop_reason or 'none (truncated: the writer was killed)'}",
+    ]
+    if md.get("demonstrations"):
+        lines.append("  demonstrations: " + ", ".join(
+            f"{d.get('role')}={d.get('sample')!r} ({d.get('path')})" for d in md["demonstrations"]))
+    if md.get("zero"):
+        z = md["zero"]
+        lines.append(f"  zeroed at contact: offset {z['offset_rad']:.5f} rad, "
+                     f"force {z['force_nm']:.4f} N m")
+    lines.append(f"  RMSE {q} vs the original command: {stats['rmse_measured']:.5f} {unit} "
+                 "(measured)" + (f", {stats['rmse_true']:.5f} {unit} (ground truth)"
+                                 if "rmse_true" in stats else ""))
+    if "alpha_a_mean" in stats and md.get("mode") == "adaptive":
+        lines.append(f"  alpha_A mean {stats['alpha_a_mean']:.4f}")
+    if stored and "rmse_measured" in stored:
+        same = stored["rmse_measured"] == stats["rmse_measured"]
+        lines.append(f"  RMSE stored by the run: {stored['rmse_measured']:.5f} {unit}"
+                     + (" (identical)" if same else " (DIFFERS from the file's samples)"))
+    return "\n".join(lines)
+
+
+def write_figures(rec: Recording, out_dir: Path, *, force: bool = False,
+                  compare: list[Recording] | None = None) -> list[Path]:
+    """PNG figures: command vs response, alpha, M/D/K/H estimates. Returns the paths."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    out_dir.mkdir(parents=True, exist_ok=True)
+    stem = rec.path.stem
+    paths = {"response": out_dir / f"{stem}-response.png",
+             "alpha": out_dir / f"{stem}-alpha.png",
+             "estimates": out_dir / f"{stem}-estimates.png"}
+    if not force:
+        for p in paths.values():
+            if p.exists():
+                raise RecordingError(f"{p} already exists; pass --force to overwrite it")
+    s, t = rec.samples, rec.t_s
+    names = s.dtype.names
+    q = recording_quantity(rec)
+    meas, ref, true, unit = PRIMARY[q]
+    title = f"{rec.kind} {rec.metadata.get('mode')} on {rec.metadata.get('sample')!r}"
+
+    fig, ax = plt.subplots(figsize=(9, 4.5))
+    ax.plot(t, s[ref], "k--", lw=1.2, label="original command")
+    ax.plot(t, s[meas], lw=1.0, label=f"response ({meas}, measured)")
+    if true in names:
+        ax.plot(t, s[true], lw=0.8, alpha=0.7, label="ground truth")
+    for other in compare or []:
+        ax.plot(other.t_s, other.samples[meas], lw=0.9,
+                label=f"{other.metadata.get('mode')} ({other.path.name})")
+    ax.set_xlabel("time (s)")
+    ax.set_ylabel(f"{q} ({unit})")
+    ax.set_title(title)
+    ax.grid(alpha=0.3)
+    ax.legend(loc="best", fontsize=8)
+    fig.tight_layout()
+    fig.savefig(paths["response"], dpi=110)
+    plt.close(fig)
+
+    fig, ax = plt.subplots(figsize=(9, 3.5))
+    if "alpha_a" in names:
+        ax.plot(t, s["alpha_a"], lw=1.0, label="alpha_A")
+        ax.plot(t, 1.0 - s["alpha_a"], lw=1.0, label="alpha_B = 1 - alpha_A")
+    ax.set_xlabel("time (s)")
+    ax.set_ylabel("weight (1)")
+    ax.set_title(f"blend weights, {title}")
+    ax.grid(alpha=0.3)
+    ax.legend(loc="best", fontsize=8)
+    fig.tight_layout()
+    fig.savefig(paths["alpha"], dpi=110)
+    plt.close(fig)
+
+    fig, axes = plt.subplots(4, 1, figsize=(9, 8), sharex=True)
+    est = [("est_m", "M (kg m^2)"), ("est_d", "D (N m s/rad)"), ("est_k", "K (N m/rad)"),
+           ("est_h", "H (N m)")]
+    ok = s["est_ok"] > 0.5 if "est_ok" in names else np.ones(len(s), bool)
+    for ax, (name, label) in zip(axes, est, strict=True):
+        if name in names:
+            y = np.where(ok, s[name], np.nan)
+            ax.plot(t, y, lw=0.8, label="estimate")
+        if name == "est_k" and "true_stiffness_nm_per_rad" in names:
+            ax.plot(t, s["true_stiffness_nm_per_rad"], "k--", lw=0.8, label="true tangent")
+            ax.legend(loc="best", fontsize=8)
+        ax.set_ylabel(label)
+        ax.grid(alpha=0.3)
+    axes[-1].set_xlabel("time (s)")
+    axes[0].set_title(f"impedance estimates (while valid), {title}")
+    fig.tight_layout()
+    fig.savefig(paths["estimates"], dpi=110)
+    plt.close(fig)
+    return list(paths.values())

@@ -1,0 +1,139 @@
+"""Command-line options shared by ``hil capture``, ``replay`` and ``zero``, and the job
+config file (``--config FILE``, TOML) they read.
+
+A job file (example: configs/jobs/bench.toml)::
+
+    [job]
+    link = "can0"          # configs/links/NAME.toml or a path; "sim-direct" = simulated
+    rate_hz = 2000.0
+    duration_s = 10.0
+    sample = "sponges"     # simulated sample, or the label of the real object
+
+    [zero]
+    enabled = true         # zero at contact before each capture/replay
+    force_threshold_nm = 0.02
+
+Command-line options override the file; the file overrides the defaults.
+"""
+
+from __future__ import annotations
+
+import argparse
+from pathlib import Path
+from typing import Annotated
+
+from pydantic import Field
+
+from hil.config import StrictModel, load
+from hil.control.config import DEFAULT_GAINS_PATH
+from hil.recording.jobs import SIM_LINK, BenchSpec
+from hil.recording.simbench import ZeroSettings
+from hil.sim.plant import DEFAULT_MOTOR_PATH
+from hil.sim.samples import DEFAULT_SAMPLES_PATH
+
+
+class JobSection(StrictModel):
+    link: str = SIM_LINK
+    rate_hz: Annotated[float, Field(ge=100, le=20_000)] = 2000.0
+    duration_s: Annotated[float, Field(gt=0, le=3600)] = 10.0
+    sample: str | None = None
+    seed: Annotated[int, Field(ge=0)] = 0
+    gap_rad: Annotated[float, Field(ge=0, le=3.0)] | None = None
+
+
+class ZeroSection(StrictModel):
+    enabled: bool = False
+    force_threshold_nm: Annotated[float, Field(gt=0, le=1.0)] = 0.02
+    speed_rad_s: Annotated[float, Field(gt=0, le=5.0)] = 0.2
+    max_travel_rad: Annotated[float, Field(gt=0, le=3.0)] = 1.2
+    debounce_s: Annotated[float, Field(gt=0, le=1.0)] = 0.005
+    settle_s: Annotated[float, Field(ge=0, le=5.0)] = 0.1
+
+
+class JobFile(StrictModel):
+    job: JobSection = JobSection()
+    zero: ZeroSection = ZeroSection()
+
+
+def add_bench_args(p: argparse.ArgumentParser, *, rate: bool = True,
+                   duration: bool = True, zero_flag: bool = True) -> None:
+    """Options naming the bench, the object and the zeroing routine."""
+    g = p.add_argument_group("bench")
+    g.add_argument("--config", type=Path, metavar="FILE",
+                   help="job config (TOML: [job] link, rate_hz, duration_s, sample; [zero])")
+    g.add_argument("--link", metavar="CONFIG",
+                   help=f"link config: configs/links/NAME.toml or a path; '{SIM_LINK}' "
+                        "(default) is the in-process simulated bench")
+    g.add_argument("--sample", metavar="NAME",
+                   help="simulated sample (configs/samples/table2.toml), or the real object's label")
+    g.add_argument("--samples", type=Path, metavar="FILE", default=DEFAULT_SAMPLES_PATH,
+                   help="samples file of the simulated bench (default: %(default)s)")
+    g.add_argument("--gains", type=Path, metavar="FILE", default=DEFAULT_GAINS_PATH,
+                   help="controller gains (default: %(default)s)")
+    g.add_argument("--motor", type=Path, metavar="FILE", default=DEFAULT_MOTOR_PATH,
+                   help="motor and simulated plant config (default: %(default)s)")
+    g.add_argument("--safety", type=Path, metavar="FILE",
+                   help="safety limits (default: configs/safety.toml)")
+    g.add_argument("--seed", type=int, help="noise seed of the simulated plant")
+    g.add_argument("--gap-rad", type=float, metavar="RAD",
+                   help="simulated bench: free travel before contact (overrides motor.toml)")
+    g.add_argument("--pace", action="store_true",
+                   help="simulated bench: run at wall-clock speed instead of as fast as possible")
+    if rate:
+        g.add_argument("--rate-hz", type=float, help="loop rate (default 2000)")
+    if duration:
+        g.add_argument("--duration-s", type=float, help="length of the command (default 10)")
+    z = p.add_argument_group("contact zeroing")
+    if zero_flag:
+        z.add_argument("--zero", action="store_true", default=None,
+                       help="zero at contact first (also: [zero] enabled = true in --config)")
+    z.add_argument("--zero-force-nm", type=float, metavar="NM",
+                   help="contact when the RFOB force exceeds this (default 0.02)")
+    z.add_argument("--zero-speed-rad-s", type=float, metavar="RAD_S",
+                   help="closing speed while searching (default 0.2)")
+    z.add_argument("--zero-max-travel-rad", type=float, metavar="RAD",
+                   help="give up after this much travel (default 1.2)")
+
+
+def job_file(args: argparse.Namespace) -> JobFile:
+    return load(JobFile, args.config) if args.config else JobFile()
+
+
+def bench_spec(args: argparse.Namespace, jf: JobFile) -> BenchSpec:
+    j = jf.job
+    link = args.link or j.link
+    return BenchSpec(
+        link=None if link == SIM_LINK else link,
+        sample=args.sample or j.sample,
+        samples_path=args.samples,
+        motor_path=args.motor,
+        gains_path=args.gains,
+        safety_path=args.safety,
+        seed=args.seed if args.seed is not None else j.seed,
+        pace=bool(args.pace),
+        gap_rad=args.gap_rad if args.gap_rad is not None else j.gap_rad,
+    )
+
+
+def zero_settings(args: argparse.Namespace, jf: JobFile, *, always: bool = False
+                  ) -> ZeroSettings | None:
+    z = jf.zero
+    enabled = always or (args.zero if getattr(args, "zero", None) is not None else z.enabled)
+    if not enabled:
+        return None
+    return ZeroSettings(
+        force_threshold_nm=args.zero_force_nm if args.zero_force_nm is not None
+        else z.force_threshold_nm,
+        speed_rad_s=args.zero_speed_rad_s if args.zero_speed_rad_s is not None else z.speed_rad_s,
+        max_travel_rad=args.zero_max_travel_rad if args.zero_max_travel_rad is not None
+        else z.max_travel_rad,
+        debounce_s=z.debounce_s,
+        settle_s=z.settle_s,
+    ).check()
+
+
+def rate_duration(args: argparse.Namespace, jf: JobFile) -> tuple[float, float]:
+    rate = getattr(args, "rate_hz", None)
+    dur = getattr(args, "duration_s", None)
+    return (rate if rate is not None else jf.job.rate_hz,
+            dur if dur is not None else jf.job.duration_s)

@@ -1,0 +1,303 @@
+"""Capture a demonstration, replay one or two, zero at contact: what the tools call.
+
+Each job builds the controller (hil.control), a bench (the in-process simulated
+bench, or a real/simulated amplifier over a link through hil.runtime), and a
+JobWriter, runs, and returns a JobOutcome whose summary (RMSE against the
+original command) is also the file's stop record. The tools in tools/ only parse
+arguments and print.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import math
+import warnings
+from dataclasses import asdict, dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from hil.control.commands import paper_force_command, paper_position_command
+from hil.control.config import DEFAULT_GAINS_PATH, GainsConfig, load_gains
+from hil.control.method import OUT_UNITS, Controller, ControlMode
+from hil.errors import RecordingError, UsageError
+from hil.recording.analysis import recording_quantity, rmse_summary
+from hil.recording.demo import IdenticalDemonstrationsWarning, check_replay_pair, to_demonstration
+from hil.recording.jobwriter import JobWriter
+from hil.recording.progress import LiveProgress
+from hil.recording.reader import Recording, read_recording
+from hil.recording.simbench import SimDirectBench, ZeroResult, ZeroSettings
+from hil.recording.units import infer_units
+from hil.runtime.config import load_safety_config
+from hil.sim.plant import DEFAULT_MOTOR_PATH, load_plant_config
+from hil.sim.samples import DEFAULT_SAMPLES_PATH, load_samples
+
+SIM_LINK = "sim-direct"
+
+
+@dataclass
+class BenchSpec:
+    """Where a job runs. ``link=None`` (or "sim-direct"): the in-process simulated bench.
+
+    ``sample`` names a simulated sample of ``samples_path`` (sim) or labels the real
+    object (bench). ``gap_rad`` overrides the plant's contact gap (sim only).
+    """
+
+    link: str | None = None
+    sample: str | None = None
+    samples_path: Path = DEFAULT_SAMPLES_PATH
+    motor_path: Path = DEFAULT_MOTOR_PATH
+    gains_path: Path = DEFAULT_GAINS_PATH
+    safety_path: Path | None = None
+    seed: int = 0
+    pace: bool = False
+    gap_rad: float | None = None
+    bus_log: Path | None = None
+
+    @property
+    def simulated_direct(self) -> bool:
+        return self.link in (None, SIM_LINK)
+
+
+@dataclass
+class JobOutcome:
+    path: Path
+    stop_reason: str
+    summary: dict
+    n_samples: int
+    zero: ZeroResult | None = None
+    warnings: list[str] = field(default_factory=list)
+
+
+def _file_sha256(path: Path) -> str:
+    h = hashlib.sha256()
+    with path.open("rb") as fh:
+        for chunk in iter(lambda: fh.read(1 << 20), b""):
+            h.update(chunk)
+    return h.hexdigest()
+
+
+def _gains(spec: BenchSpec) -> GainsConfig:
+    return load_gains(spec.gains_path)
+
+
+def _force_limit_nm(spec: BenchSpec) -> float:
+    return load_safety_config(spec.safety_path).limits.force_limit_nm
+
+
+def _open_sim(spec: BenchSpec, rate_hz: float) -> tuple[SimDirectBench, dict]:
+    samples = load_samples(spec.samples_path)
+    if spec.sample is None:
+        raise UsageError("the simulated bench needs --sample NAME (one of: "
+                         + ", ".join(sorted(samples)) + ")")
+    if spec.sample not in samples:
+        raise UsageError(f"no sample named {spec.sample!r} in {spec.samples_path} (known: "
+                         + ", ".join(sorted(samples)) + ")")
+    cfg = load_plant_config(spec.motor_path)
+    if spec.gap_rad is not None:
+        if spec.gap_rad < 0:
+            raise UsageError(f"--gap-rad must be >= 0, got {spec.gap_rad:g}")
+        cfg = cfg.model_copy(update={"plant": cfg.plant.model_copy(
+            update={"contact_gap_rad": float(spec.gap_rad)})})
+    sample = samples[spec.sample]
+    bench = SimDirectBench(cfg, sample, rate_hz, seed=spec.seed)
+    config = {"motor": cfg.motor.model_dump(), "plant": cfg.plant.model_dump(),
+              "sample": {"name": spec.sample, **sample.model_dump(exclude_none=True)}}
+    return bench, config
+
+
+def _open_bench(spec: BenchSpec, rate_hz: float) -> tuple[SimDirectBench, dict]:
+    if spec.simulated_direct:
+        if spec.bus_log is not None:
+            raise UsageError("--bus-log: the in-process simulated bench has no bus; give a "
+                             "--link (e.g. virtual) to log CAN frames")
+        return _open_sim(spec, rate_hz)
+    from hil.recording.linkbench import open_link_bench  # needs hil.runtime and hil.drivers
+
+    return open_link_bench(spec, rate_hz)
+
+
+def _metadata(spec: BenchSpec, gains: GainsConfig, rate_hz: float, mode: str, bench, config,
+              extra: dict) -> dict:
+    obs = gains.observer
+    return {
+        "rate_hz": float(rate_hz),
+        "mode": mode,
+        "sample": spec.sample or "",
+        "link": getattr(bench, "label", SIM_LINK),
+        "simulated": bool(getattr(bench, "simulated", True)),
+        "seed": spec.seed,
+        "gains": gains.model_dump(),
+        "filters_hz": {
+            "dob_rfob_pseudodiff": obs.dob_cutoff_rad_s / (2 * math.pi),
+            "feedback_lowpass": gains.feedback.lowpass_hz,
+        },
+        "config": {"gains": gains.model_dump(), **config,
+                   "paths": {"gains": str(spec.gains_path), "samples": str(spec.samples_path),
+                             "motor": str(spec.motor_path)}},
+        **extra,
+    }
+
+
+def _units(dtype: np.dtype) -> dict[str, str]:
+    return infer_units(dtype, {k: v for k, v in OUT_UNITS.items() if k in dtype.names})
+
+
+def _run(bench, ctrl: Controller, writer: JobWriter, spec: BenchSpec, quantity: str,
+         force_limit_nm: float) -> tuple[str, dict, int]:
+    try:
+        reason, log = bench.run(ctrl, writer, pace=spec.pace, force_limit_nm=force_limit_nm)
+    except BaseException as exc:
+        reason = "interrupted" if isinstance(exc, KeyboardInterrupt) else (
+            f"error: {type(exc).__name__}: {exc}")
+        writer.close(reason, {})
+        raise
+    summary = _summary(log, writer, quantity)
+    writer.close(reason, summary)
+    return reason, summary, len(log)
+
+
+def _summary(log: np.ndarray, writer: JobWriter, quantity: str) -> dict:
+    # exactly the columns the file holds, so `hil report` recomputes the same figure
+    full = np.zeros(len(log), writer.dtype)
+    for name in log.dtype.names:
+        if name in writer.dtype.names:
+            full[name] = log[name]
+    idx = np.clip(np.rint(log["t_s"] * writer.rate_hz).astype(np.int64), 0, len(writer.ref_x) - 1)
+    full["ref_position_rad"] = writer.ref_x[idx]
+    full["ref_force_nm"] = writer.ref_f[idx]
+    return rmse_summary(full, quantity) if len(full) else {}
+
+
+def zero(spec: BenchSpec, settings: ZeroSettings, *, rate_hz: float = 2000.0) -> ZeroResult:
+    """Run the contact-zeroing routine alone (prints nothing; the tool reports)."""
+    bench, _ = _open_bench(spec, rate_hz)
+    try:
+        return bench.zero(settings, _gains(spec))
+    finally:
+        close = getattr(bench, "close", None)
+        if close:
+            close()
+
+
+def capture(out: str | Path, *, mode: str, spec: BenchSpec, rate_hz: float = 2000.0,
+            duration_s: float = 10.0, zero_settings: ZeroSettings | None = None,
+            force: bool = False, progress: bool | None = None) -> JobOutcome:
+    """A position- or force-control demonstration with the paper's command, eq. (19)/(20)."""
+    if mode not in ("position", "force"):
+        raise UsageError(f"capture mode must be position or force, got {mode!r}")
+    if not duration_s > 0:
+        raise UsageError(f"--duration-s must be > 0, got {duration_s:g}")
+    gains = _gains(spec)
+    gains.check_rate(rate_hz)
+    out = Path(out)
+    if out.exists() and not force:
+        raise RecordingError(f"{out} already exists; pass --force to overwrite it")
+    if mode == "position":
+        ref_x = paper_position_command(rate_hz, duration_s)
+        ref_f = np.zeros_like(ref_x)
+        ctrl = Controller(gains, rate_hz, ControlMode.POSITION, position_cmd_rad=ref_x)
+    else:
+        ref_f = paper_force_command(rate_hz, duration_s)
+        ref_x = np.zeros_like(ref_f)
+        ctrl = Controller(gains, rate_hz, ControlMode.FORCE, force_cmd_nm=ref_f)
+    limit = _force_limit_nm(spec)
+    bench, config = _open_bench(spec, rate_hz)
+    try:
+        z = bench.zero(zero_settings, gains) if zero_settings is not None else None
+        meta = _metadata(spec, gains, rate_hz, mode, bench, config, {
+            "command": "paper eq. (19)" if mode == "position" else "paper eq. (20)",
+            "duration_s": float(duration_s),
+            "zero": None if z is None else asdict(z),
+        })
+        writer = JobWriter(out, kind="demonstration", metadata=meta, channels=bench.dtype,
+                           units=_units(bench.dtype), reference_position_rad=ref_x,
+                           reference_force_nm=ref_f, force=force,
+                           progress=LiveProgress(label=f"capture {mode} on {spec.sample}",
+                                                 duration_s=duration_s, rate_hz=rate_hz,
+                                                 force_limit_nm=limit, enabled=progress))
+        reason, summary, n = _run(bench, ctrl, writer, spec, mode, limit)
+    finally:
+        close = getattr(bench, "close", None)
+        if close:
+            close()
+    return JobOutcome(out, reason, summary, n, z)
+
+
+def load_demonstrations(paths: list[str | Path]) -> tuple[list[Recording], list]:
+    """Read and check the demonstration files of a replay (one for MRS, two for adaptive)."""
+    if len(paths) not in (1, 2):
+        raise UsageError(f"replay takes one demonstration (MRS) or two (adaptive), got {len(paths)}")
+    recs = []
+    for p in paths:
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore")  # truncation is reported as an error below
+            rec = read_recording(p, kind="demonstration")
+        recs.append(rec)
+    demos = [to_demonstration(r) for r in recs]
+    return recs, demos
+
+
+def replay(out: str | Path, demo_paths: list[str | Path], *, spec: BenchSpec,
+           zero_settings: ZeroSettings | None = None, force: bool = False,
+           progress: bool | None = None, method: str | None = None) -> JobOutcome:
+    """MRS with one demonstration, or the adaptive blend of two, on ``spec.sample``."""
+    recs, demos = load_demonstrations(demo_paths)
+    method = method or ("adaptive" if len(demos) == 2 else "mrs")
+    if method not in ("mrs", "adaptive"):
+        raise UsageError(f"replay method must be mrs or adaptive, got {method!r}")
+    if method == "adaptive" and len(demos) != 2:
+        raise UsageError("adaptive replay needs two demonstrations, A and B")
+    if method == "mrs" and len(demos) != 1:
+        raise UsageError("MRS replays one demonstration; give two for the adaptive replay")
+    out = Path(out)
+    for r in recs:
+        if out.resolve() == r.path.resolve():
+            raise UsageError(f"the output {out} is one of the demonstrations")
+    if out.exists() and not force:
+        raise RecordingError(f"{out} already exists; pass --force to overwrite it")
+    gains = _gains(spec)
+    rate_hz = demos[0].rate_hz
+    gains.check_rate(rate_hz)
+    notes: list[str] = []
+    if method == "adaptive":
+        with warnings.catch_warnings(record=True) as caught:
+            warnings.simplefilter("always")
+            check_replay_pair(demos[0], demos[1], den_min=gains.adaptation.den_min)
+        for w in caught:
+            if issubclass(w.category, IdenticalDemonstrationsWarning):
+                notes.append(str(w.message))
+            warnings.warn_explicit(w.message, w.category, w.filename, w.lineno)
+        ctrl = Controller(gains, rate_hz, ControlMode.ADAPTIVE, demo_a=demos[0], demo_b=demos[1])
+    else:
+        ctrl = Controller(gains, rate_hz, ControlMode.MRS, demo_a=demos[0])
+    quantity = recording_quantity(recs[0])
+    ref_x = recs[0].channel("ref_position_rad")
+    ref_f = recs[0].channel("ref_force_nm")
+    limit = _force_limit_nm(spec)
+    bench, config = _open_bench(spec, rate_hz)
+    try:
+        z = bench.zero(zero_settings, gains) if zero_settings is not None else None
+        meta = _metadata(spec, gains, rate_hz, method, bench, config, {
+            "demo_mode": demos[0].mode,
+            "duration_s": demos[0].duration_s,
+            "demonstrations": [
+                {"role": role, "path": str(r.path), "sample": r.sample,
+                 "sha256": _file_sha256(r.path), "mode": r.mode}
+                for role, r in zip("AB", recs, strict=False)],
+            "zero": None if z is None else asdict(z),
+            "notes": notes,
+        })
+        writer = JobWriter(out, kind="run", metadata=meta, channels=bench.dtype,
+                           units=_units(bench.dtype), reference_position_rad=ref_x,
+                           reference_force_nm=ref_f, force=force,
+                           progress=LiveProgress(label=f"replay {method} on {spec.sample}",
+                                                 duration_s=demos[0].duration_s,
+                                                 rate_hz=rate_hz, force_limit_nm=limit,
+                                                 enabled=progress))
+        reason, summary, n = _run(bench, ctrl, writer, spec, quantity, limit)
+    finally:
+        close = getattr(bench, "close", None)
+        if close:
+            close()
+    return JobOutcome(out, reason, summary, n, z, notes)

@@ -1,0 +1,41 @@
+"""``hil zero``: close slowly until contact and report the position set as x = 0."""
+
+from __future__ import annotations
+
+import argparse
+
+EPILOG = """\
+examples:
+  # simulated bench with 0.15 rad of free travel before the sample
+  hil zero --sample sponges --gap-rad 0.15
+  # at the bench, with a gentler threshold
+  hil zero --link can0 --zero-force-nm 0.01 --zero-speed-rad-s 0.1
+
+The paper defines x = 0 at contact. 'hil capture --zero' and 'hil replay --zero' run this
+routine first and offset every position by the contact point it finds.
+"""
+
+
+def add_subparser(subparsers) -> None:
+    from hil.recording.cli import add_bench_args
+
+    p = subparsers.add_parser(
+        "zero", help="find contact and set x = 0 there",
+        description="Close under position control at a slow speed until the RFOB force "
+                    "exceeds a small threshold; the position there becomes x = 0.",
+        epilog=EPILOG, formatter_class=argparse.RawDescriptionHelpFormatter)
+    add_bench_args(p, duration=False, zero_flag=False)
+    p.set_defaults(func=run)
+
+
+def run(args: argparse.Namespace) -> int:
+    from hil.recording.cli import bench_spec, job_file, rate_duration, zero_settings
+    from hil.recording.jobs import zero
+
+    jf = job_file(args)
+    spec = bench_spec(args, jf)
+    rate, _ = rate_duration(args, jf)
+    res = zero(spec, zero_settings(args, jf, always=True), rate_hz=rate)
+    print(f"contact at {res.offset_rad:.5f} rad (raw joint position), RFOB force "
+          f"{res.force_nm:.4f} N m after {res.travel_time_s:.3f} s of closing; x = 0 set there")
+    return 0
