@@ -1,0 +1,248 @@
+"""Device-side ports of the simulated amplifier, and the loop that serves one.
+
+A port moves protocol frames ``(MessageType, payload)`` between the simulated
+amplifier and one physical-looking link:
+
+::
+
+    DevicePort
+     +-- BusPort          a python-can bus (virtual in-process, vcan0/can0 when present)
+     +-- SlcanServer      an SLCAN adapter on a pseudo-terminal (hil.sim.slcan_server)
+     +-- SocketcandServer the socketcand daemon protocol on TCP (hil.sim.socketcand_server)
+     +-- SerialServer     the protocol's serial framing on a pseudo-terminal (hil.sim.serial_server)
+
+:class:`AmpServer` joins an amplifier and a port: :meth:`AmpServer.pump` does one
+non-blocking pass (used in-process, from the host's own thread, for lockstep runs);
+:meth:`AmpServer.serve_forever` blocks on the port until told to stop (a thread or
+the ``sim-amp`` process).
+"""
+
+from __future__ import annotations
+
+import os
+import select
+import threading
+import time
+import tty
+from collections.abc import Callable
+
+import can
+
+from firmware_protocol.can_ids import can_id
+from firmware_protocol.enums import MessageType
+from hil.drivers.canmsg import FrameMessage
+from hil.sim.amplifier import SimulatedAmplifier
+
+Frame = tuple[MessageType, bytes]
+
+
+class DevicePort:
+    """Base of the device-side links."""
+
+    description = ""
+
+    def read_frames(self, max_frames: int = 0) -> list[Frame]:
+        """Frames received since the last call (non-blocking); ``max_frames`` > 0 caps them
+        (ports that read whole buffers may ignore it)."""
+        raise NotImplementedError
+
+    def write_frame(self, msg_type: MessageType, payload: bytes) -> None:
+        raise NotImplementedError
+
+    def write_corrupt(self, msg_type: MessageType, payload: bytes) -> None:
+        """A frame damaged on the wire. Default: lost (a CAN controller discards a frame whose
+        CRC fails and an SLCAN adapter forwards nothing)."""
+        self.corrupted = getattr(self, "corrupted", 0) + 1
+
+    def wait(self, timeout_s: float) -> None:
+        """Block up to ``timeout_s`` or until input is available."""
+        fds = self.fds()
+        if fds:
+            select.select(fds, (), (), max(timeout_s, 0.0))
+        else:
+            time.sleep(max(timeout_s, 0.0))
+
+    def fds(self) -> list[int]:
+        return []
+
+    def close(self) -> None:
+        pass
+
+
+class CanIdMap:
+    """Arbitration id <-> MessageType for one node, built once."""
+
+    def __init__(self, node_id: int) -> None:
+        self.tx = {t: can_id(t, node_id) for t in MessageType}
+        self.rx = {v: k for k, v in self.tx.items()}
+
+
+class BusPort(DevicePort):
+    """The amplifier on a python-can bus (the ``virtual`` interface, or vcan/can)."""
+
+    def __init__(self, bus: can.BusABC, node_id: int = 1) -> None:
+        self.bus = bus
+        self.ids = CanIdMap(node_id)
+        self.description = str(getattr(bus, "channel_info", "can"))
+        self._Message = FrameMessage
+        self._pending: Frame | None = None
+
+    def read_frames(self, max_frames: int = 0) -> list[Frame]:
+        out: list[Frame] = []
+        if self._pending is not None:
+            out.append(self._pending)
+            self._pending = None
+        rx = self.ids.rx
+        recv = self.bus.recv
+        while len(out) < max_frames or not max_frames:
+            msg = recv(0.0)
+            if msg is None:
+                break
+            t = rx.get(msg.arbitration_id)
+            if t is not None and not msg.is_error_frame:
+                out.append((t, bytes(msg.data)))
+        return out
+
+    def wait(self, timeout_s: float) -> None:
+        if self._pending is not None:
+            return
+        msg = self.bus.recv(max(timeout_s, 0.0))
+        if msg is not None:
+            t = self.ids.rx.get(msg.arbitration_id)
+            if t is not None and not msg.is_error_frame:
+                self._pending = (t, bytes(msg.data))
+
+    def write_frame(self, msg_type: MessageType, payload: bytes) -> None:
+        arb = self.ids.tx[msg_type]
+        self.bus.send(self._Message(arbitration_id=arb, data=payload, is_extended_id=arb > 0x7FF))
+
+    def write_corrupt(self, msg_type: MessageType, payload: bytes) -> None:
+        # what a receiving CAN controller reports for a frame with a CRC error
+        self.bus.send(self._Message(is_error_frame=True, arbitration_id=0, data=b"", check=False))
+
+    def close(self) -> None:
+        self.bus.shutdown()
+
+
+class PtyPair:
+    """A pseudo-terminal whose slave path a host opens; the server holds the master.
+
+    The server keeps the slave open as well so the master never sees EIO between
+    host sessions, and puts it in raw mode so nothing is echoed or line-edited.
+    """
+
+    def __init__(self) -> None:
+        self.master_fd, self.slave_fd = os.openpty()
+        tty.setraw(self.slave_fd)
+        os.set_blocking(self.master_fd, False)
+        self.path = os.ttyname(self.slave_fd)
+        self.overflowed = 0  # bytes dropped because nobody read the slave side
+
+    def read(self) -> bytes:
+        try:
+            return os.read(self.master_fd, 65536)
+        except BlockingIOError:
+            return b""
+        except OSError:  # EIO: no slave open (cannot happen while we hold it)
+            return b""
+
+    def write(self, data: bytes) -> None:
+        """Write all of ``data``; if the host has stopped reading and the pty buffer stays
+        full for 50 ms, the rest is dropped (a UART transmits into the void too)."""
+        view = memoryview(data)
+        deadline = 0.0
+        while view:
+            try:
+                n = os.write(self.master_fd, view)
+            except BlockingIOError:
+                now = time.perf_counter()
+                if deadline == 0.0:
+                    deadline = now + 0.05
+                elif now > deadline:
+                    self.overflowed += len(view)
+                    return
+                select.select((), (self.master_fd,), (), 0.01)
+                continue
+            view = view[n:]
+
+    def close(self) -> None:
+        for fd in (self.master_fd, self.slave_fd):
+            try:
+                os.close(fd)
+            except OSError:
+                pass
+
+
+class AmpServer:
+    """Serve one simulated amplifier on one port."""
+
+    def __init__(self, amp: SimulatedAmplifier, port: DevicePort) -> None:
+        self.amp = amp
+        self.port = port
+        self._stop = threading.Event()
+        self._thread: threading.Thread | None = None
+        self.error: BaseException | None = None
+
+    def pump(self, max_frames: int = 0) -> None:
+        """One non-blocking pass: deliver input, run time-driven work, send output."""
+        amp = self.amp
+        now = amp.clock()
+        for t, payload in self.port.read_frames(max_frames):
+            amp.handle(t, payload, now)
+        amp.poll(now)
+        out = amp.outbox
+        if out:
+            write = self.port.write_frame
+            while out:
+                t, payload, corrupt = out.popleft()
+                if corrupt:
+                    self.port.write_corrupt(t, payload)
+                else:
+                    write(t, payload)
+
+    def serve_forever(self, stop: Callable[[], bool] | None = None) -> None:
+        """Pump until ``stop()`` is true or :meth:`stop` is called; torque off on exit."""
+        should_stop = stop or self._stop.is_set
+        amp = self.amp
+        try:
+            while not should_stop():
+                self.pump()
+                now = amp.clock()
+                # wake for input, or for the next watchdog / heartbeat / step deadline
+                self.port.wait(min(amp.next_deadline(now) - now, 0.05))
+        finally:
+            amp.shutdown()
+
+    # thread mode (in-process realtime runs)
+    def start(self) -> AmpServer:
+        def run() -> None:
+            try:
+                self.serve_forever()
+            except BaseException as exc:  # surfaced by stop(), never swallowed
+                self.error = exc
+
+        self._thread = threading.Thread(target=run, name="sim-amp", daemon=True)
+        self._thread.start()
+        return self
+
+    def stop(self) -> None:
+        self._stop.set()
+        if self._thread is not None:
+            self._thread.join(timeout=5.0)
+            self._thread = None
+        self.amp.shutdown()
+        if self.error is not None:
+            err, self.error = self.error, None
+            raise err
+
+    def close(self) -> None:
+        try:
+            self.stop()
+        finally:
+            self.port.close()
+
+    def __enter__(self) -> AmpServer:
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.close()

@@ -1,0 +1,56 @@
+"""The simulated amplifier's serial port: the protocol's serial framing on a pseudo-terminal.
+
+The host opens the printed pty path with pyserial (``SerialTransport``), exactly
+as it would open the amplifier's USB-UART at ``/dev/ttyUSB0``. Frames are those
+of :mod:`firmware_protocol.serial_framing`; frames for other nodes and frames the
+deframer rejects (CRC, length) are counted and ignored, as the firmware does.
+"""
+
+from __future__ import annotations
+
+from firmware_protocol.enums import MessageType
+from firmware_protocol.serial_framing import Deframer, frame
+from hil.sim.ports import DevicePort, Frame, PtyPair
+
+
+class SerialServer(DevicePort):
+    """Serve the serial framing on the master side of a pty; ``path`` is the host's end."""
+
+    def __init__(self, node_id: int = 1) -> None:
+        self.node_id = node_id
+        self.pty = PtyPair()
+        self.path = self.pty.path
+        self.description = f"serial amplifier on {self.path}"
+        self.deframer = Deframer()
+        self.foreign = 0
+
+    def fds(self) -> list[int]:
+        return [self.pty.master_fd]
+
+    def read_frames(self, max_frames: int = 0) -> list[Frame]:
+        data = self.pty.read()
+        if not data:
+            return []
+        out: list[Frame] = []
+        for t, node, payload in self.deframer.feed(data):
+            if node == self.node_id:
+                out.append((t, payload))
+            else:
+                self.foreign += 1
+        return out
+
+    def write_frame(self, msg_type: MessageType, payload: bytes) -> None:
+        self.pty.write(frame(msg_type, self.node_id, payload))
+
+    def write_corrupt(self, msg_type: MessageType, payload: bytes) -> None:
+        # one flipped bit in the middle of the frame: the host's CRC check must reject it
+        data = bytearray(frame(msg_type, self.node_id, payload))
+        data[len(data) // 2] ^= 0x10
+        self.pty.write(bytes(data))
+
+    @property
+    def rejected(self) -> int:
+        return sum(self.deframer.rejected.values())
+
+    def close(self) -> None:
+        self.pty.close()
