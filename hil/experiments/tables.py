@@ -1,0 +1,110 @@
+"""The reproduction's tables, as rows of strings: rendered in the terminal (rich)
+and as Markdown (docs/ and the output directory's summary.md)."""
+
+from __future__ import annotations
+
+from rich.table import Table
+
+from hil.experiments.results import PAPER, UNITS, Results
+from hil.experiments.stats import TEST_NAME
+
+Rows = tuple[list[str], list[list[str]]]
+
+
+def _pct(x: float) -> str:
+    return f"{-100.0 * x:+.0f}%" if x == x else "n/a"
+
+
+def _p(p: float) -> str:
+    return f"{p:.2g}" if p == p else "n/a"
+
+
+def comparison_rows(res: Results) -> Rows:
+    """Paper vs ours, overall mean RMSE per experiment (ground truth and measured)."""
+    head = ["experiment", "source", "MRS mean RMSE", "proposed mean RMSE", "change", "p (all patterns)"]
+    rows = []
+    for e in res.meta["experiments"]:
+        u, pa = UNITS[e], PAPER[e]
+        rows.append([e, "paper (Fig. %s(e))" % ("6" if e == "position" else "7"),
+                     f"{pa['mrs']:.3g} {u}", f"{pa['proposed']:.3g} {u}", f"{-100 * pa['reduction']:+.0f}%", "-"])
+        for basis, label in (("truth", "ours, ground truth"), ("measured", "ours, measured")):
+            a = res.overall(e, basis)
+            rows.append([e, label, f"{a['mean_mrs']:.3g} {u}", f"{a['mean_proposed']:.3g} {u}",
+                         _pct(a["reduction"]), f"{_p(a['p'])} {a['stars']}"])
+    return head, rows
+
+
+def pattern_rows(res: Results, basis: str = "truth") -> Rows:
+    head = ["experiment", "pattern", "n MRS/prop.", "MRS mean ± sd", "proposed mean ± sd", "unit", "change", "t",
+            "p", ""]
+    rows = []
+    for e in res.meta["experiments"]:
+        u = UNITS[e]
+        s = res.summary[e][basis]
+        items = [(k, v) for k, v in s["patterns"].items()] + [("all", s["all"])]
+        for k, c in items:
+            rows.append([
+                e, k, f"{c['n_mrs']}/{c['n_proposed']}",
+                f"{c['mean_mrs']:.4f} ± {c['std_mrs']:.4f}",
+                f"{c['mean_proposed']:.4f} ± {c['std_proposed']:.4f}", u,
+                _pct(c["reduction"]), f"{c['t']:.2f}" if c["t"] == c["t"] else "n/a", _p(c["p"]), c["stars"],
+            ])
+    return head, rows
+
+
+def rate_rows(sweep: list[Results]) -> Rows:
+    """Overall reduction (and mean RMSEs) per loop rate and experiment."""
+    head = ["rate", "experiment", "MRS (truth)", "proposed (truth)", "change (truth)", "change (measured)",
+            "worst pattern p (truth)"]
+    rows = []
+    for r in sorted(sweep, key=lambda x: x.rate_hz):
+        for e in r.meta["experiments"]:
+            u = UNITS[e]
+            t, m = r.overall(e, "truth"), r.overall(e, "measured")
+            worst = max(c["p"] for c in r.summary[e]["truth"]["patterns"].values())
+            rows.append([f"{r.rate_hz / 1000:g} kHz", e, f"{t['mean_mrs']:.4f} {u}", f"{t['mean_proposed']:.4f} {u}",
+                         _pct(t["reduction"]), _pct(m["reduction"]), _p(worst)])
+    return head, rows
+
+
+def rich_table(title: str, rows: Rows) -> Table:
+    head, body = rows
+    tbl = Table(title=title, title_justify="left")
+    for h in head:
+        tbl.add_column(h, justify="left" if h in ("experiment", "source", "unit") else "right", no_wrap=True)
+    for r in body:
+        tbl.add_row(*r)
+    return tbl
+
+
+def markdown_table(rows: Rows) -> str:
+    head, body = rows
+    lines = ["| " + " | ".join(head) + " |", "| " + " | ".join("---" for _ in head) + " |"]
+    lines += ["| " + " | ".join(c.replace("|", "\\|") for c in r) + " |" for r in body]
+    return "\n".join(lines)
+
+
+def markdown_summary(res: Results, sweep: list[Results] | None = None) -> str:
+    """The whole summary as Markdown (written to OUT/summary.md)."""
+    m = res.meta
+    t = res.timing
+    parts = [
+        "# Reproduction summary",
+        "",
+        f"Rate {m['rate_hz']:g} Hz, {m['duration_s']:g} s per trial, {m['repeats']} repeat(s), base seed "
+        f"{m['seed']}, samples {m['samples_file']}. Test: {TEST_NAME}.",
+        f"Wall time {t['wall_s']:.2f} s on {t['jobs']} jobs; {t['steps']} closed-loop steps, "
+        f"{t['ns_per_step']:.0f} ns per step (trial CPU time / steps).",
+        "",
+        "## Paper vs ours (mean RMSE over all patterns)",
+        "",
+        markdown_table(comparison_rows(res)),
+    ]
+    for basis in ("truth", "measured"):
+        parts += ["", f"## Per pattern ({'ground truth' if basis == 'truth' else 'measured'})", "",
+                  markdown_table(pattern_rows(res, basis))]
+    if sweep:
+        parts += ["", "## Loop rate", "", markdown_table(rate_rows(sweep))]
+    if m.get("notes"):
+        parts += ["", "## Notes", ""] + [f"- {n}" for n in m["notes"]]
+    return "\n".join(parts) + "\n"

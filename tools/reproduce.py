@@ -1,0 +1,235 @@
+"""``hil reproduce``: repeat the paper's Section III experiments on the simulated bench.
+
+Records pure position (force) control of samples A and B with eq. (19) (eq. (20)),
+replays the recordings on the four other samples of each pattern with MRS (A's data,
+B's data) and with the proposed method (both), and compares the RMSE against the
+original command: per pattern and over all patterns, Welch's t-test, the paper's
+figures beside ours. Writes to OUT: results.json (every trial and the summary),
+summary.md, fig6_position_{truth,measured}.png, fig7_force_{truth,measured}.png,
+rate_sweep.png (with --rates), trial_*.png and trial_*.npz (the --trial time series).
+
+Examples::
+
+    hil reproduce --out out/repro                         # both experiments, 10 kHz, 10 s
+    hil reproduce --out out/repro --rates 1000,2000,4000,10000
+    hil reproduce --out out/pos --experiment position --repeats 5 --seed 7
+    hil reproduce --out out/mine --samples my_samples.toml --trial 2:5:mrs-b
+    hil reproduce --out out/quick --rate-hz 2000 --duration-s 2 --jobs 1
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+from dataclasses import replace
+from pathlib import Path
+from typing import Any
+
+from hil.errors import UsageError
+
+DEFAULT_RATES = "1000,2000,4000,10000"
+
+
+def add_subparser(subparsers: Any) -> None:
+    p = subparsers.add_parser(
+        "reproduce",
+        help="repeat the paper's experiments (Figs. 6, 7) on the simulated bench",
+        description=__doc__,
+        formatter_class=argparse.RawDescriptionHelpFormatter,
+    )
+    p.add_argument("--out", type=Path, required=True, metavar="DIR", help="output directory (created)")
+    p.add_argument("--experiment", default="all", metavar="NAME", help="position, force or all (default all)")
+    p.add_argument("--patterns", default="all", metavar="LIST", help="comma-separated 1-4, or all (default)")
+    p.add_argument("--samples", type=Path, default=None, metavar="FILE",
+                   help="samples TOML (default configs/samples/table2.toml)")
+    p.add_argument("--gains", type=Path, default=None, metavar="FILE", help="gains TOML (default configs/gains.toml)")
+    p.add_argument("--seed", type=int, default=0, metavar="N", help="base noise seed (default 0)")
+    p.add_argument("--rate-hz", type=float, default=10_000.0, metavar="R", help="loop rate (default 10000)")
+    p.add_argument("--rates", default=None, metavar="LIST",
+                   help=f"also run a loop-rate sweep, e.g. {DEFAULT_RATES} (Hz)")
+    p.add_argument("--duration-s", type=float, default=10.0, metavar="S",
+                   help="length of each trial, one period of eqs. (19)-(20) is 10 s (default 10)")
+    p.add_argument("--repeats", type=int, default=1, metavar="N",
+                   help="independent repeats of every trial with other noise seeds (default 1)")
+    p.add_argument("--jobs", type=int, default=0, metavar="N", help="worker processes (default: one per CPU)")
+    p.add_argument("--json", type=Path, default=None, metavar="FILE", help="results file (default OUT/results.json)")
+    p.add_argument("--trial", action="append", default=None, metavar="[EXPERIMENT:]PATTERN:SAMPLE:METHOD",
+                   help="trial to plot as a time series; SAMPLE is a number in the row or a name, METHOD "
+                        "mrs-a, mrs-b or proposed (default: the first pattern's first sample C, proposed); "
+                        "may be repeated")
+    p.add_argument("--no-figures", action="store_true", help="skip the PNG figures")
+    p.set_defaults(func=run)
+
+
+def parse_rates(text: str) -> list[float]:
+    out = []
+    for s in text.split(","):
+        s = s.strip()
+        if not s:
+            continue
+        try:
+            out.append(float(s))
+        except ValueError:
+            raise UsageError(f"--rates: {s!r} is not a rate in Hz (e.g. {DEFAULT_RATES})") from None
+    if not out:
+        raise UsageError(f"--rates: no rate given (e.g. {DEFAULT_RATES})")
+    return sorted(set(out))
+
+
+def parse_trials(specs: list[str] | None, experiments, patterns, samples, samples_path) -> tuple:
+    """--trial values -> (experiment, pattern, sample number, method) tuples for ReproduceConfig.keep_logs."""
+    from hil.experiments.patterns import (
+        EXPERIMENTS,
+        parse_method,
+        parse_pattern,
+        resolve_pattern,
+        resolve_sample,
+    )
+
+    out = []
+    if not specs:
+        pat = patterns[0]
+        for e in experiments:
+            rp = resolve_pattern(pat, samples, e, samples_path)
+            out.append((e, pat.number, next(iter(rp.c)), "proposed"))
+        return tuple(out)
+    for spec in specs:
+        parts = spec.split(":")
+        if len(parts) == 4:
+            if parts[0] not in EXPERIMENTS:
+                raise UsageError(f"--trial {spec!r}: unknown experiment {parts[0]!r}: choose from position, force")
+            if parts[0] not in experiments:
+                raise UsageError(f"--trial {spec!r}: the {parts[0]} experiment is not selected")
+            exps = [parts[0]]
+            parts = parts[1:]
+        elif len(parts) == 3:
+            exps = list(experiments)
+        else:
+            raise UsageError(f"--trial {spec!r}: expected [EXPERIMENT:]PATTERN:SAMPLE:METHOD, e.g. 1:3:proposed")
+        pat = parse_pattern(parts[0])
+        method = parse_method(parts[2])
+        for e in exps:
+            out.append((e, pat.number, resolve_sample(parts[1], samples, e, samples_path), method))
+    return tuple(dict.fromkeys(out))
+
+
+def run(args: argparse.Namespace) -> int:
+    from rich.console import Console
+    from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn
+
+    from hil.experiments import reproduce as rp
+    from hil.experiments.patterns import parse_experiments, parse_patterns
+    from hil.experiments.results import write_results
+    from hil.sim.samples import DEFAULT_SAMPLES_PATH, load_samples
+
+    experiments = parse_experiments(args.experiment)
+    patterns = parse_patterns(args.patterns)
+    rates = parse_rates(args.rates) if args.rates else []
+    if args.rate_hz not in rates and rates:
+        rates = sorted({*rates, args.rate_hz})
+    samples_path = args.samples or DEFAULT_SAMPLES_PATH
+    samples = load_samples(samples_path)
+    keep = parse_trials(args.trial, experiments, patterns, samples, samples_path)
+    base = rp.ReproduceConfig(
+        experiments=experiments, patterns=patterns, samples_path=samples_path, gains_path=args.gains,
+        rate_hz=args.rate_hz, duration_s=args.duration_s, repeats=args.repeats, seed=args.seed,
+        jobs=args.jobs,
+    )
+    # Plan every run first: any bad input fails here, before a trial runs.
+    main_plan = rp.plan(replace(base, keep_logs=keep))
+    sweep_plans = [rp.plan(replace(base, rate_hz=r)) for r in rates if r != args.rate_hz]
+    for n in main_plan.notes:
+        print(f"note: {n}", file=sys.stderr)
+
+    err = Console(stderr=True)
+    out_dir: Path = args.out
+    out_dir.mkdir(parents=True, exist_ok=True)
+    total = main_plan.n_tasks + sum(p.n_tasks for p in sweep_plans)
+    with Progress(TextColumn("{task.description}"), BarColumn(), MofNCompleteColumn(), TimeElapsedColumn(),
+                  console=err, disable=not err.is_terminal, transient=True) as bar:
+        task = bar.add_task("trials", total=total)
+        offset = 0
+
+        def cb(done: int, _total: int) -> None:
+            bar.update(task, completed=offset + done)
+
+        bar.update(task, description=f"{args.rate_hz / 1000:g} kHz")
+        main = rp.run(main_plan, cb)
+        offset += main_plan.n_tasks
+        swept = {main.rate_hz: main}
+        for pl in sweep_plans:
+            bar.update(task, description=f"{pl.config.rate_hz / 1000:g} kHz")
+            swept[pl.config.rate_hz] = rp.run(pl, cb)
+            offset += pl.n_tasks
+    sweep = [swept[r] for r in sorted(swept)] if rates else []
+
+    json_path = args.json or out_dir / "results.json"
+    write_results(json_path, main, sweep)
+    _write_outputs(main, sweep, out_dir, figures=not args.no_figures)
+    _print(main, sweep, json_path, out_dir)
+    return 0
+
+
+def _trial_name(key: tuple) -> str:
+    e, pn, sn, m = key
+    return f"trial_{e}_p{pn}_s{sn}_{m}"
+
+
+def _write_outputs(main, sweep, out_dir: Path, figures: bool) -> None:
+    from hil.control.commands import paper_force_command, paper_position_command
+    from hil.experiments.results import save_log
+    from hil.experiments.tables import markdown_summary
+
+    (out_dir / "summary.md").write_text(markdown_summary(main, sweep))
+    for key, log in main.logs.items():
+        e, pn, sn, m = key
+        name = next(t.sample for t in main.trials if (t.experiment, t.pattern, t.sample_number) == (e, pn, sn))
+        save_log(out_dir / f"{_trial_name(key)}.npz", log, experiment=e, pattern=pn, sample_number=sn,
+                 sample=name, method=m, rate_hz=main.rate_hz)
+    if not figures:
+        return
+    from hil.experiments.figures import pattern_figure, rate_figure, trial_figure
+
+    for e in main.meta["experiments"]:
+        fig_no = "6" if e == "position" else "7"
+        for basis in ("truth", "measured"):
+            pattern_figure(main, e, out_dir / f"fig{fig_no}_{e}_{basis}.png", basis)
+    if sweep:
+        rate_figure(sweep, out_dir / "rate_sweep.png")
+    for key, log in main.logs.items():
+        e, pn, sn, m = key
+        rec = next(t for t in main.trials if (t.experiment, t.pattern, t.sample_number, t.method) == key)
+        command = paper_position_command if e == "position" else paper_force_command
+        ref = command(main.rate_hz, len(log) / main.rate_hz)
+        unit = "rad" if e == "position" else "Nm"
+        title = (f"{e} experiment, pattern {pn}, sample {sn} ({rec.sample}), {m}: "
+                 f"RMSE {rec.rmse_true:.4f} {unit} true, {rec.rmse_measured:.4f} {unit} measured")
+        trial_figure(log, out_dir / f"{_trial_name(key)}.png", experiment=e, title=title, reference=ref)
+
+
+def _print(main, sweep, json_path: Path, out_dir: Path) -> None:
+    from rich.console import Console
+
+    from hil.experiments.stats import TEST_NAME
+    from hil.experiments.tables import comparison_rows, pattern_rows, rate_rows, rich_table
+
+    con = Console()
+    if not con.is_terminal:
+        con = Console(width=140)  # piped to a file or CI log: do not squeeze the tables to 80 columns
+    m, t = main.meta, main.timing
+    con.print(rich_table(f"Per pattern, ground truth ({m['rate_hz'] / 1000:g} kHz, {TEST_NAME})",
+                         pattern_rows(main, "truth")))
+    con.print(rich_table("Per pattern, measured (filtered encoder position / RFOB force)",
+                         pattern_rows(main, "measured")))
+    con.print(rich_table("Paper vs ours: mean RMSE over all patterns", comparison_rows(main)))
+    if sweep:
+        con.print(rich_table("Loop rate", rate_rows(sweep)))
+    for e in m["experiments"]:
+        a = main.overall(e, "truth")
+        worst = max(c["p"] for c in main.summary[e]["truth"]["patterns"].values())
+        ok = a["reduction"] >= 0.75 and worst < 0.05
+        con.print(f"{e}: reduction {100 * a['reduction']:.1f}% on ground truth, worst pattern p = {worst:.2g}: "
+                  f"{'meets' if ok else 'MISSES'} the target (>= 75%, p < 0.05 in every pattern)")
+    con.print(f"{len(main.trials)} replays + {len(main.demos)} demonstrations in {t['wall_s']:.2f} s on "
+              f"{t['jobs']} jobs ({t['ns_per_step']:.0f} ns per closed-loop step); results {json_path}, "
+              f"figures and summary.md in {out_dir}")
