@@ -33,20 +33,22 @@ def _field_range(model: type[BaseModel], loc: tuple[Any, ...]) -> str:
     """Describe the constraints on the field at ``loc`` ("> 0 and <= 1e+07"), or ''."""
     current: Any = model
     field = None
+    skip_key = False  # the next loc part is a dict key or list index, not a field name
     for part in loc:
-        if isinstance(part, int) or current is None:
+        if skip_key or isinstance(part, int):
+            skip_key = False
             continue
         fields = getattr(current, "model_fields", None)
         if not fields or part not in fields:
             return ""
         field = fields[part]
         ann = field.annotation
-        # descend into nested models, dict[str, Model] and list[Model]
-        nxt = None
+        origin = getattr(ann, "__origin__", None)
+        skip_key = origin in (dict, list)
+        current = None
         for cand in (ann, *getattr(ann, "__args__", ())):
             if isinstance(cand, type) and issubclass(cand, BaseModel):
-                nxt = cand
-        current = nxt
+                current = cand
     if field is None:
         return ""
     parts = []
@@ -74,7 +76,11 @@ def format_validation_error(path: str | Path, model: type[BaseModel], err: Valid
             what = "is not a known key (misspelled?)"
         else:
             rng = _field_range(model, e["loc"])
-            what = f"must be {rng}" if rng else e["msg"].lower()
+            numeric = kind in ("float_parsing", "float_type", "int_parsing", "int_type", "int_from_float")
+            if rng and not rng.startswith("of type"):
+                what = f"must be {'a number ' if numeric else ''}{rng}"
+            else:
+                what = e["msg"][0].lower() + e["msg"][1:]
             what += f", got {e.get('input')!r}"
         lines.append(f"{path}: key '{key}': {what}")
     return "\n".join(lines)

@@ -24,7 +24,6 @@ SUBCOMMANDS: dict[str, str] = {
     "sim-amp": "tools.sim_amp",
     "bus-budget": "tools.bus_budget",
     "protocol": "tools.protocol",
-    "closed-loop": "tools.closed_loop",
 }
 
 

@@ -40,7 +40,7 @@ class FeedbackConfig(StrictModel):
 class ExcitationConfig(StrictModel):
     # Multisine of eq. (9); amplitude = scale * mean DOB output over the window, eq. (8).
     frequencies_hz: list[float] = Field(default=[50.0, 60.0, 70.0, 80.0, 90.0, 100.0], min_length=1)
-    scale: float = Field(0.003, ge=0, le=10)
+    scale: float = Field(0.001, ge=0, le=10)
     window_s: float = Field(0.1, gt=0, le=10)
     # Control modes that inject it: "position", "force", "mrs", "adaptive".
     modes: list[str] = Field(default=["mrs", "adaptive"])
