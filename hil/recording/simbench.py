@@ -140,14 +140,18 @@ class SimDirectBench:
         rows = n
         for k in range(n):
             row = log2d[k]
-            # truth before the step: the state the measured position came from
-            row[n_out] = rec["position_rad"]
+            # truth before the step: the state the measured position came from, in the
+            # same frame as the controller's positions (x = 0 where zeroing put it)
+            row[n_out] = rec["position_rad"] - self.offset_rad
             row[n_out + 1] = rec["velocity_rad_s"]
             row[n_out + 2] = rec["contact_force_nm"]
             row[n_out + 3] = rec["tangent_nm_per_rad"]
             tau = ctrl.step(g.measured_position_rad - self.offset_rad)
             g.step_joint(tau)
             row[:n_out] = out_flat
+            if k == 0:
+                # pace from the end of the first tick: it includes loading the compiled code
+                t_wall0 = time.monotonic() - 1.0 / self.rate_hz
             over = abs(row[i_force]) > force_limit_nm
             if k + 1 - start == block_n or k == n - 1 or over:
                 writer.write_block(log[start:k + 1])
