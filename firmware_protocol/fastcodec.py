@@ -60,6 +60,7 @@ class _Gen:
         self.enc_fmt = "<"  # encode layout: reserved bytes as pad ("x")
         self.args: list[str] = []  # encoder parameters (non-reserved fields, definition order)
         self.defaults: dict[str, Any] = {}
+        self.pre: list[str] = []  # encoder statements before the guard
         self.checks: list[str] = []  # encoder guard expressions (True = OK)
         self.pack_items: list[str] = []  # encoder: one expression per struct item
         self.unpack_vars: list[str] = []
@@ -85,8 +86,11 @@ class _Gen:
         if f.kind == "modular":
             return f"({a} & {f.modulus - 1})"
         if f.kind == "scaled":
-            self.checks.append(f"{f.value_min!r} <= {a} <= {f.value_max!r}")
-            return f"round({a} / {f.scale!r})"
+            # Round first, check the raw integer (as the construct path does).
+            var = f"_raw_{a}"
+            self.pre.append(f"{var} = round({a} / {f.scale!r})")
+            self.checks.append(f"{f.raw_min} <= {var} <= {f.raw_max}")
+            return var
         if f.kind == "enum" and f.strict:
             self.checks.append(f"{a} in {self.const(f.valid)}")
             return a
@@ -192,6 +196,7 @@ class _Gen:
         src = [
             f"def encode_{lname}({params}):",
             "    try:",
+            *[f"        {p}" for p in self.pre],
             f"        if {guard}:",
             f"            return _pack({', '.join(self.pack_items)})",
             "    except (TypeError, ValueError, OverflowError, struct_error):",

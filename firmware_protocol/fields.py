@@ -132,7 +132,7 @@ class IntField(Field):
 
 class ScaledField(Field):
     """A physical quantity: ``value = raw * scale`` on decode, ``raw = round(value / scale)``
-    (round half to even) on encode. Range checked in value units before rounding."""
+    (round half to even) on encode; the rounded raw value must lie in the raw range."""
 
     kind = "scaled"
 
@@ -163,15 +163,17 @@ class ScaledField(Field):
         return round(self.raw_max * self.scale, 12)
 
     def _encode(self, obj: Any, context: Any, path: Any) -> int:
+        # The range is checked on the rounded raw value, so every decoded value (e.g.
+        # 65535 * 1e-4 = 6.5535000000000005) encodes back to its own bytes.
         if isinstance(obj, str):
             raise self.range_error(obj)
         try:
-            ok = self.value_min <= obj <= self.value_max
-        except TypeError:
+            raw = round(obj / self.scale)
+        except (TypeError, ValueError, OverflowError):
             raise self.range_error(obj) from None
-        if not ok:
+        if not self.raw_min <= raw <= self.raw_max:
             raise self.range_error(obj)
-        return round(obj / self.scale)
+        return raw
 
     def _decode(self, obj: int, context: Any, path: Any) -> float:
         return obj * self.scale

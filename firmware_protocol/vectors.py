@@ -180,7 +180,8 @@ def build_vectors() -> dict[str, Any]:
 
     reject_serial = [
         ("serial_crc_flipped_bit", bytes(good[:5]) + bytes([good[5] ^ 0x01]) + good[6:], "crc"),
-        ("serial_dropped_byte", good[:4] + good[5:], "cobs"),
+        ("serial_dropped_data_byte", good[:4] + good[5:], "crc"),
+        ("serial_truncated_frame", good[:5] + b"\x00", "cobs"),
         ("serial_unknown_type", cobs_encode(body_bad_type) + b"\x00", "unknown_type"),
         ("serial_node_out_of_range", cobs_encode(body_bad_node) + b"\x00", "node_id"),
         ("serial_payload_too_short", cobs_encode(body_short) + b"\x00", "length"),

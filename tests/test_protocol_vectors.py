@@ -1,0 +1,109 @@
+"""Golden vectors: the shipped file is current and every case holds on every codec."""
+
+from __future__ import annotations
+
+import cantools
+import pytest
+
+from firmware_protocol import dbc, fastcodec, vectors
+from firmware_protocol.can_ids import can_id, message_for_frame
+from firmware_protocol.enums import MessageType
+from firmware_protocol.errors import FrameError
+from firmware_protocol.messages import decode, encode
+from firmware_protocol.serial_framing import Deframer, frame, parse_frame
+
+GOLDEN = vectors.load_vectors()
+
+
+def test_shipped_vectors_are_current():
+    assert vectors.vectors_are_current(), "run 'hil protocol vectors' and commit the file"
+
+
+def test_vectors_cover_every_message_and_every_reject_reason_listed():
+    assert {c["message"] for c in GOLDEN["accept"]} == {m.name for m in MessageType}
+    assert len(GOLDEN["accept"]) >= 60
+    assert {c["reason"] for c in GOLDEN["reject_serial"]} == {
+        "crc", "cobs", "unknown_type", "node_id", "length"}
+
+
+def _value(case_field):
+    return case_field["value"]
+
+
+@pytest.mark.parametrize("case", GOLDEN["accept"], ids=lambda c: c["name"])
+def test_accept_case(case):
+    mt = MessageType[case["message"]]
+    payload = bytes.fromhex(case["payload_hex"])
+    node = case["node_id"]
+    assert case["type"] == int(mt)
+    assert int(case["can_id"], 16) == can_id(mt, node)
+    # CAN: id + payload decode to the listed values.
+    got_mt, got_node, fields = message_for_frame(int(case["can_id"], 16), payload)
+    assert (got_mt, got_node) == (mt, node)
+    assert set(fields) == set(case["fields"])
+    for key, entry in case["fields"].items():
+        value = fields[key]
+        expected = entry["value"]
+        if isinstance(expected, str):
+            assert value.name == expected
+        elif isinstance(expected, float):
+            assert value == pytest.approx(expected, abs=1e-12)
+        else:
+            assert int(value) == expected
+    # The listed values encode to exactly these bytes.
+    assert encode(mt, **fields) == payload
+    # Serial: the full frame is exact and parses back.
+    wire = bytes.fromhex(case["serial_frame_hex"])
+    assert frame(mt, node, payload) == wire
+    assert parse_frame(wire[:-1]) == (mt, node, payload)
+    # Fast codec, where there is one.
+    if mt in fastcodec.DECODERS:
+        names = fastcodec.FIELD_NAMES[mt]
+        assert fastcodec.ENCODERS[mt](*[fields[n] for n in names]) == payload
+        assert fastcodec.DECODERS[mt](payload) == tuple(fields[n] for n in names)
+
+
+def test_accept_cases_raw_values_match_the_bits():
+    # Raw integers are what a C decoder sees before scaling: check two by hand.
+    by_name = {c["name"]: c for c in GOLDEN["accept"]}
+    cmd = by_name["command_min"]["fields"]
+    assert cmd["torque_ref_nm"]["raw"] == -6_553_600
+    tel = by_name["telemetry_enabled"]["fields"]
+    assert tel["torque_meas_nm"]["raw"] == 12345 and tel["encoder_count"]["raw"] == 6750
+    assert tel["status"]["flags"] == ["ENABLED"]
+
+
+def test_all_accept_cases_through_cantools():
+    db = cantools.database.load_file(str(dbc.DBC_PATH))
+    for case in GOLDEN["accept"]:
+        if case["node_id"] != dbc.DEFAULT_NODE_ID:
+            continue
+        mt = MessageType[case["message"]]
+        payload = bytes.fromhex(case["payload_hex"])
+        if case["name"] == "param_response_unknown_param":
+            continue  # no DBC signal for a parameter this version lacks
+        got = db.decode_message(int(case["can_id"], 16), payload, decode_choices=False)
+        for key, entry in case["fields"].items():
+            name = entry.get("param", key)
+            assert got[name] == pytest.approx(entry["raw"] * (
+                1 if not isinstance(entry["value"], float) or entry["raw"] == 0
+                else entry["value"] / entry["raw"]), abs=1e-9), (case["name"], key)
+        assert set(decode(mt, payload)) == set(case["fields"])
+
+
+@pytest.mark.parametrize("case", GOLDEN["reject_serial"], ids=lambda c: c["name"])
+def test_reject_serial_case(case):
+    wire = bytes.fromhex(case["serial_frame_hex"])
+    with pytest.raises(FrameError) as info:
+        parse_frame(wire[:-1])
+    assert info.value.reason == case["reason"]
+    d = Deframer()
+    assert d.feed(wire) == []
+    assert d.rejected[case["reason"]] == 1
+
+
+@pytest.mark.parametrize("case", GOLDEN["reject_can"], ids=lambda c: c["name"])
+def test_reject_can_case(case):
+    with pytest.raises(FrameError) as info:
+        message_for_frame(int(case["can_id"], 16), bytes.fromhex(case["payload_hex"]))
+    assert info.value.reason == case["reason"]
