@@ -105,6 +105,10 @@ class Deframer:
     last MAX_ENCODED_BYTES bytes of a segment are kept: a longer run is counted once as
     "overflow". ``idle_delimiters`` counts empty segments (0x00 0x00), which are flushes.
 
+    Accounting: every 0x00 received ends one segment (``segments``), and
+    ``segments == idle_delimiters + frames_ok - resynced + sum(rejected.values())``, where
+    ``resynced`` counts the good frames found inside a segment that was also rejected.
+
     A misaligned suffix passes the CRC-16 with probability 2**-16 at most (and must also
     fit COBS, a known type and its exact length), so a false frame is very unlikely.
     """
@@ -113,6 +117,8 @@ class Deframer:
         self.rejected: Counter[str] = Counter()
         self.frames_ok = 0
         self.idle_delimiters = 0
+        self.segments = 0
+        self.resynced = 0
         self._buf = bytearray()
         self._overflowed = False
 
@@ -122,6 +128,7 @@ class Deframer:
             self._append(data)
             return out
         *segments, rest = bytes(data).split(b"\x00")
+        self.segments += len(segments)
         for i, seg in enumerate(segments):
             if i == 0:
                 self._append(seg)
@@ -163,6 +170,8 @@ class Deframer:
                 self.rejected[exc.reason] += 1
         else:
             self.frames_ok += 1
+            if not whole:
+                self.resynced += 1
             return got
         # Resynchronise inside the segment: a frame may follow garbage with no delimiter.
         for start in range(1, len(seg) - HEADER_BYTES - CRC_BYTES):
@@ -171,6 +180,7 @@ class Deframer:
             except FrameError:
                 continue
             self.frames_ok += 1
+            self.resynced += 1
             return got
         return None
 
