@@ -112,7 +112,7 @@ def test_serial_fuzz_resync_and_accounting():
     stream = bytearray()
     intact: list[tuple[MessageType, int, bytes]] = []
     corrupted = 0
-    for i in range(N_SERIAL):
+    for _ in range(N_SERIAL):
         r = rng.random()
         mt, node, payload = _random_message(rng)
         wire = frame(mt, node, payload)
