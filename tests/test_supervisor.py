@@ -44,14 +44,14 @@ def test_a_healthy_tick_passes():
 
 @pytest.mark.parametrize("kw, out, trip, text", [
     (dict(tau_nm=math.nan), None, Trip.NONFINITE_COMMAND, "torque command is nan"),
-    ({}, _out(f_cmd_nm=-9.0), Trip.FORCE_COMMAND_LIMIT,
-     "|f_cmd| = 9 Nm > force_command_limit_nm = 8"),
-    (dict(tau_nm=10.5), None, Trip.TORQUE_LIMIT, "|tau_ref| = 10.5 Nm > torque_limit_nm = 10"),
+    ({}, _out(f_cmd_nm=-12.5), Trip.FORCE_COMMAND_LIMIT,
+     "|f_cmd| = 12.5 Nm > force_command_limit_nm = 12"),
+    (dict(tau_nm=15.5), None, Trip.TORQUE_LIMIT, "|tau_ref| = 15.5 Nm > torque_limit_nm = 15"),
     (dict(position_rad=1.8), None, Trip.POSITION_LIMIT,
      "position 1.8 rad outside [-0.35, 1.75] rad"),
     (dict(position_rad=-0.4), None, Trip.POSITION_LIMIT,
      "position -0.4 rad outside [-0.35, 1.75] rad"),
-    ({}, _out(f_rfob_nm=8.01), Trip.FORCE_LIMIT, "|f_rfob| = 8.01 Nm > force_limit_nm = 8"),
+    ({}, _out(f_rfob_nm=12.01), Trip.FORCE_LIMIT, "|f_rfob| = 12.01 Nm > force_limit_nm = 12"),
     (dict(enabled=False), None, Trip.AMPLIFIER_DISABLED, "reports itself disabled"),
 ])
 def test_each_limit_trips_with_its_reason(kw, out, trip, text):
@@ -79,8 +79,8 @@ def test_the_first_trip_is_kept():
 
 def test_command_checks_come_before_measurement_checks():
     s = _sup()
-    out = _out(f_cmd_nm=80.0, f_rfob_nm=9.0)
-    assert _ok_tick(s, 0, out=out, tau_nm=12.0) == Trip.FORCE_COMMAND_LIMIT
+    out = _out(f_cmd_nm=80.0, f_rfob_nm=19.0)
+    assert _ok_tick(s, 0, out=out, tau_nm=18.0) == Trip.FORCE_COMMAND_LIMIT
     assert CHECK_ORDER[0] is Trip.NONFINITE_COMMAND
 
 

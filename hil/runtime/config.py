@@ -74,11 +74,11 @@ class SchedulerConfig(StrictModel):
 class LimitsConfig(StrictModel):
     """``[limits]``: joint-side force, position and torque limits."""
 
-    force_limit_nm: Annotated[float, Field(gt=0, le=100)] = 8.0
-    force_command_limit_nm: Annotated[float, Field(gt=0, le=100)] = 8.0
+    force_limit_nm: Annotated[float, Field(gt=0, le=100)] = 12.0
+    force_command_limit_nm: Annotated[float, Field(gt=0, le=100)] = 12.0
     position_min_rad: Annotated[float, Field(ge=-10, le=10)] = -0.35
     position_max_rad: Annotated[float, Field(ge=-10, le=10)] = 1.75
-    torque_limit_nm: Annotated[float, Field(gt=0, le=100)] = 10.0
+    torque_limit_nm: Annotated[float, Field(gt=0, le=100)] = 15.0
 
     def check(self, path: str | Path = "<limits>") -> LimitsConfig:
         """Cross-field check (pydantic reports field ranges only); returns self."""
