@@ -17,8 +17,8 @@ Hot path: :meth:`exchange` = :meth:`send_command` + :meth:`poll_telemetry` until
 the telemetry echoing that command arrives. It updates one :class:`Telemetry`
 object in place (copy it to keep it). A telemetry answering an older command is
 counted ``late``; a command never answered within ``exchange_timeout_s`` is counted
-``missing`` (the last telemetry is returned with ``fresh = False``); no telemetry
-at all for ``telemetry_timeout_s`` (default 3 periods) raises
+``missing`` (default 1 period; the last telemetry is returned with ``fresh = False``);
+no telemetry at all for ``telemetry_timeout_s`` (default 3 periods) raises
 :class:`~hil.errors.LinkTimeoutError` after sending DISABLE.
 """
 
@@ -148,8 +148,9 @@ def _close_all() -> None:
 class AmplifierDriver:
     """Drive one amplifier node over one :class:`~hil.drivers.transports.Transport`.
 
-    ``rate_hz`` is the command rate the caller will keep; it sets the default
-    ``telemetry_timeout_s`` (3 periods) and ``exchange_timeout_s`` (the same).
+    ``rate_hz`` is the command rate the caller will keep; it sets the defaults of
+    ``telemetry_timeout_s`` (3 periods: the link is lost) and ``exchange_timeout_s``
+    (1 period: this command's telemetry is missing).
     """
 
     def __init__(
@@ -174,8 +175,10 @@ class AmplifierDriver:
             if telemetry_timeout_s is not None
             else TELEMETRY_TIMEOUT_PERIODS * self.period_s
         )
+        # one period: a reply later than that misses its tick; a single lost frame then costs
+        # one stale tick, while three periods of silence are a lost link
         self.exchange_timeout_s = (
-            exchange_timeout_s if exchange_timeout_s is not None else self.telemetry_timeout_s
+            exchange_timeout_s if exchange_timeout_s is not None else self.period_s
         )
         self.reply_timeout_s = reply_timeout_s
         self.gear_ratio = gear_ratio
@@ -316,6 +319,7 @@ class AmplifierDriver:
         for _ in range(3):
             self.transport.send(MessageType.COMMAND, payload)
             if self._await(MessageType.TELEMETRY, self.reply_timeout_s) is not None:
+                self._answered_seq = -1  # not an answer to a cyclic command
                 return
         self._no_answer("no TELEMETRY for a telemetry request")
 
@@ -429,8 +433,10 @@ class AmplifierDriver:
             tel.fresh = True
         else:
             tel.fresh = False
-            if self.stats.commands:
-                self.stats.late += 1
+            if seq_echo == self._answered_seq:
+                self.stats.duplicates += 1  # a second copy of an answer already taken
+            elif self.stats.commands:
+                self.stats.late += 1  # answers a command given up as missing
         if status & _FAULT:
             if self.state != DeviceState.FAULT:
                 # the FAULT_REPORT was lost: the status bit alone still stops the run
@@ -588,11 +594,12 @@ class AmplifierDriver:
         _open_drivers.discard(self)
         try:
             self._send_disable_best_effort()
-            # wait briefly for the heartbeat confirming it; faults reported now are moot
-            deadline = self.clock() + min(self.reply_timeout_s, 0.1)
-            while self.state == DeviceState.ENABLED and self.clock() < deadline:
+            # wait up to ~0.1 s for the heartbeat confirming it; faults reported now are moot
+            for _ in range(10):
+                if self.state != DeviceState.ENABLED:
+                    break
                 try:
-                    self._await(MessageType.HEARTBEAT, 0.01)
+                    self._await(MessageType.HEARTBEAT, min(self.reply_timeout_s, 0.01))
                 except Exception:
                     break
         finally:

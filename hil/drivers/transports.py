@@ -28,7 +28,6 @@ import time
 from collections import deque
 from collections.abc import Callable
 from typing import Any
-from urllib.parse import urlparse
 
 import can
 import serial
@@ -197,17 +196,17 @@ class CanTransport(Transport):
         try:
             cfg = can.util.load_config(config=given, context=config_context)
         except can.CanInterfaceNotImplementedError:
+            if interface is None:
+                raise UsageError(
+                    "no CAN interface given: set [can] interface in the link file, pass "
+                    "--interface, or configure python-can (CAN_INTERFACE, ~/.canrc)"
+                ) from None
             valid = ", ".join(sorted(can.VALID_INTERFACES))
             raise UsageError(
                 f"unknown CAN interface '{interface}' (python-can knows: {valid})"
             ) from None
         self.interface = str(cfg.get("interface"))
         self.channel = str(cfg.get("channel"))
-        if cfg.get("interface") is None:
-            raise UsageError(
-                "no CAN interface given: set [can] interface in the link file, pass "
-                "--interface, or configure python-can (CAN_INTERFACE, ~/.canrc)"
-            )
         if cfg.get("channel") is None:
             raise UsageError(
                 f"no CAN channel given for interface '{self.interface}': set [can] channel, "
@@ -422,8 +421,3 @@ def open_transport(link: LinkConfig) -> Transport:
     s: SerialLinkConfig = link.serial  # type: ignore[assignment]
     return SerialTransport(link.node_id, url=s.url, baudrate=s.baudrate, low_latency=s.low_latency)
 
-
-def describe_url(url: str) -> str:
-    """Short human name of a serial URL for messages."""
-    parsed = urlparse(url)
-    return parsed.scheme + "://" + parsed.netloc if parsed.scheme else url
