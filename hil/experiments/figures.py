@@ -107,6 +107,10 @@ def trial_figure(log: np.ndarray, path: str | Path, *, experiment: str, title: s
                  reference: np.ndarray) -> Path:
     """One trial: commanded, true and measured response against the original command; alpha_A;
     estimated stiffness against the sample's true tangent stiffness."""
+    # Draw at most ~20k points a line (2 kHz over 10 s still resolves the 50-100 Hz multisine);
+    # the RMSE in the title is computed on every sample.
+    step = max(1, len(log) // 20_000)
+    log, reference = log[::step], np.asarray(reference)[::step]
     t = log["t_s"]
     fig = Figure(figsize=(8, 7), dpi=DPI, layout="constrained")
     a1, a2, a3, a4 = fig.subplots(4, 1, sharex=True)

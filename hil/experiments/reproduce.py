@@ -155,7 +155,7 @@ def plan(config: ReproduceConfig) -> Plan:
     resolved = [resolve_pattern(p, samples, e, samples_path) for e in config.experiments for p in config.patterns]
     notes = [n for e in config.experiments for n in row_notes(samples, e, samples_path)]
     keep = set(config.keep_logs)
-    for e, pn, sn, m in keep:
+    for e, pn, sn, m in config.keep_logs:  # in the given order, so the first bad one is named
         rp = next((r for r in resolved if r.experiment == e and r.pattern.number == pn), None)
         if rp is None:
             raise UsageError(f"trial {pn}:{sn}:{m}: pattern {pn} of the {e} experiment is not selected")

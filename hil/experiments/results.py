@@ -150,6 +150,9 @@ def read_results(path: str | Path) -> tuple[Results, list[Results]]:
 
 
 def save_log(path: str | Path, log: np.ndarray, **meta) -> None:
-    """A trial's full time series as .npz (one array per channel, plus metadata)."""
+    """A trial's full time series as .npz (one array per channel, plus metadata).
+
+    Uncompressed: zlib on 10 kHz float channels costs about a second a trial and saves little.
+    """
     arrays = {name: log[name] for name in log.dtype.names}
-    np.savez_compressed(path, **arrays, meta=np.array(json.dumps(meta)))
+    np.savez(path, **arrays, meta=np.array(json.dumps(meta)))
