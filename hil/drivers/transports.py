@@ -20,6 +20,7 @@ tables built once at open time.
 from __future__ import annotations
 
 import contextlib
+import errno
 import inspect
 import os
 import select
@@ -346,7 +347,7 @@ class SerialTransport(Transport):
             else:
                 self.port.write(data)
         except (OSError, serial.SerialException) as exc:
-            raise DriverError(f"{self.description}: write failed: {exc}") from None
+            raise self._io_error("write", exc) from None
 
     def _read_some(self, timeout_s: float) -> bytes:
         try:
@@ -360,7 +361,7 @@ class SerialTransport(Transport):
             n = self.port.in_waiting
             return first + self.port.read(n) if n else first
         except (OSError, serial.SerialException) as exc:
-            raise DriverError(f"{self.description}: read failed: {exc}") from None
+            raise self._io_error("read", exc) from None
 
     def recv(self, timeout_s: float) -> Received | None:
         pending = self._pending
@@ -384,6 +385,13 @@ class SerialTransport(Transport):
                 pending.extend(self._deframer.feed(data))
             elif wait <= 0.0:
                 return None
+
+    def _io_error(self, what: str, exc: Exception) -> DriverError:
+        if getattr(exc, "errno", None) == errno.EIO:
+            # a USB adapter unplugged, or the far end of a pty (the sim-amp process) gone
+            return DriverError(f"{self.description}: the device is gone ({what}: I/O error): "
+                               "unplugged, or the process serving it ended")
+        return DriverError(f"{self.description}: {what} failed: {exc}")
 
     @property
     def rx_rejected(self) -> int:
