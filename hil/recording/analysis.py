@@ -13,6 +13,7 @@ These are the definitions of hil.experiments.trial.TrialResult.
 
 from __future__ import annotations
 
+import math
 from pathlib import Path
 
 import numpy as np
@@ -54,6 +55,16 @@ def rmse_summary(log: np.ndarray, quantity: str) -> dict[str, float | str | int]
     return out
 
 
+def stored_rmse(stored: dict | None, quantity: str) -> float | None:
+    """The measured RMSE a run stored at its end: the tools' key, or the runtime's."""
+    if not stored:
+        return None
+    if "rmse_measured" in stored:
+        return float(stored["rmse_measured"])
+    key = {"position": "rmse_position_rad", "force": "rmse_force_nm"}[quantity]
+    return float(stored[key]) if stored.get(key) is not None else None
+
+
 def recording_quantity(rec: Recording) -> str:
     """The quantity a recording is judged on: its own mode, or its demonstrations' mode."""
     return quantity_of(rec.metadata.get("demo_mode") or rec.mode)
@@ -81,9 +92,11 @@ def report_text(rec: Recording, stats: dict, stored: dict | None) -> str:
                                  if "rmse_true" in stats else ""))
     if "alpha_a_mean" in stats and md.get("mode") == "adaptive":
         lines.append(f"  alpha_A mean {stats['alpha_a_mean']:.4f}")
-    if stored and "rmse_measured" in stored:
-        same = stored["rmse_measured"] == stats["rmse_measured"]
-        lines.append(f"  RMSE stored by the run: {stored['rmse_measured']:.5f} {unit}"
+    fig = stored_rmse(stored, q)
+    if fig is not None:
+        # the runtime sums squares tick by tick, numpy pairwise: equal to rounding
+        same = math.isclose(fig, stats["rmse_measured"], rel_tol=1e-12, abs_tol=1e-15)
+        lines.append(f"  RMSE stored by the run: {fig:.5f} {unit}"
                      + (" (identical)" if same else " (DIFFERS from the file's samples)"))
     return "\n".join(lines)
 

@@ -132,3 +132,32 @@ def convert_spool(spool: str | os.PathLike, path: str | os.PathLike, *,
     finally:
         writer.stop()
     return len(frames)
+
+
+class LoggingBus:
+    """A python-can bus that logs every frame it sends and receives to a BusLogger.
+
+    Wraps the bus a driver's transport owns (``transport.bus = LoggingBus(transport.bus,
+    logger)``): ``send``/``recv`` pass through, each frame costs one ``BusLogger.log``.
+    """
+
+    def __init__(self, bus: can.BusABC, logger: BusLogger):
+        self._bus = bus
+        self._log = logger.log
+        self.logger = logger
+
+    def send(self, msg: can.Message, timeout: float | None = None) -> None:
+        self._bus.send(msg, timeout)
+        self._log(msg, False)
+
+    def recv(self, timeout: float | None = None) -> can.Message | None:
+        msg = self._bus.recv(timeout)
+        if msg is not None:
+            self._log(msg, True)
+        return msg
+
+    def shutdown(self) -> None:
+        self._bus.shutdown()
+
+    def __getattr__(self, name: str):
+        return getattr(self._bus, name)

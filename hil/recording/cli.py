@@ -74,6 +74,8 @@ def add_bench_args(p: argparse.ArgumentParser, *, rate: bool = True,
                    help="motor and simulated plant config (default: %(default)s)")
     g.add_argument("--safety", type=Path, metavar="FILE",
                    help="safety limits (default: configs/safety.toml)")
+    g.add_argument("--scheduler", type=Path, metavar="FILE",
+                   help="loop and real-time settings of link runs (default: configs/scheduler.toml)")
     g.add_argument("--seed", type=int, help="noise seed of the simulated plant")
     g.add_argument("--gap-rad", type=float, metavar="RAD",
                    help="simulated bench: free travel before contact (overrides motor.toml)")
@@ -109,6 +111,7 @@ def bench_spec(args: argparse.Namespace, jf: JobFile) -> BenchSpec:
         motor_path=args.motor,
         gains_path=args.gains,
         safety_path=args.safety,
+        scheduler_path=args.scheduler,
         seed=args.seed if args.seed is not None else j.seed,
         pace=bool(args.pace),
         gap_rad=args.gap_rad if args.gap_rad is not None else j.gap_rad,

@@ -49,6 +49,7 @@ class BenchSpec:
     motor_path: Path = DEFAULT_MOTOR_PATH
     gains_path: Path = DEFAULT_GAINS_PATH
     safety_path: Path | None = None
+    scheduler_path: Path | None = None
     seed: int = 0
     pace: bool = False
     gap_rad: float | None = None
@@ -145,15 +146,27 @@ def _units(dtype: np.dtype) -> dict[str, str]:
 
 def _run(bench, ctrl: Controller, writer: JobWriter, spec: BenchSpec, quantity: str,
          force_limit_nm: float) -> tuple[str, dict, int]:
+    """Run and close the file. Over a link, BenchRun's recorder process closes it with
+    the runtime's summary (its RMSE figures); here, with the same RMSE from the log."""
+    closes = getattr(bench, "closes_writer", False)
     try:
-        reason, log = bench.run(ctrl, writer, pace=spec.pace, force_limit_nm=force_limit_nm)
+        got = bench.run(ctrl, writer, pace=spec.pace, force_limit_nm=force_limit_nm,
+                        quantity=quantity)
     except BaseException as exc:
-        reason = "interrupted" if isinstance(exc, KeyboardInterrupt) else (
-            f"error: {type(exc).__name__}: {exc}")
-        writer.close(reason, {})
+        if not closes:
+            reason = "interrupted" if isinstance(exc, KeyboardInterrupt) else (
+                f"error: {type(exc).__name__}: {exc}")
+            writer.close(reason, {})
         raise
+    reason, log = got[0], got[1]
     summary = _summary(log, writer, quantity)
-    writer.close(reason, summary)
+    if closes:
+        rr = got[2]
+        summary["runtime"] = {"rmse_position_rad": rr.rmse_position_rad,
+                              "rmse_force_nm": rr.rmse_force_nm, "stop_detail": rr.stop_detail,
+                              "overruns": rr.overruns, "dropped": rr.dropped}
+    else:
+        writer.close(reason, summary)
     return reason, summary, len(log)
 
 
@@ -163,7 +176,8 @@ def _summary(log: np.ndarray, writer: JobWriter, quantity: str) -> dict:
     for name in log.dtype.names:
         if name in writer.dtype.names:
             full[name] = log[name]
-    idx = np.clip(np.rint(log["t_s"] * writer.rate_hz).astype(np.int64), 0, len(writer.ref_x) - 1)
+    idx = np.clip(np.rint(log["t_s"] * writer.rate_hz).astype(np.int64), 0,
+                  len(writer.ref_x) - 1)
     full["ref_position_rad"] = writer.ref_x[idx]
     full["ref_force_nm"] = writer.ref_f[idx]
     return rmse_summary(full, quantity) if len(full) else {}

@@ -59,44 +59,66 @@ class ZeroResult:
     ticks: int
 
 
-def find_contact(step, read_position_rad, settings: ZeroSettings, gains: GainsConfig,
-                 rate_hz: float) -> ZeroResult:
-    """The zeroing routine against any bench: ``step(tau_nm) -> None`` applies one tick's
-    torque; ``read_position_rad()`` reads the raw joint position.
+class ContactSearch:
+    """The zeroing routine, one tick at a time, for any bench.
 
-    A position ramp from the current position, closing at ``speed_rad_s``, is the
-    "slow close under a small force": the position loop limits speed (a bare force
-    command would accelerate the finger freely until impact), and contact is declared
-    once the RFOB force has stayed above the threshold for ``debounce_s``.
+    A position ramp from the start position ``x0_rad``, closing at ``speed_rad_s``, is
+    the "slow close under a small force": the position loop limits the speed (a bare
+    force command would accelerate the finger freely until impact), and contact is
+    declared once the RFOB force has stayed above the threshold for ``debounce_s``;
+    the torque is then zero. ``step(x_raw)`` returns the joint torque for this tick;
+    ``result`` is set once contact is found; ``failure()`` is the error if the ramp
+    ends (``n_ticks``) without one.
     """
-    settings.check()
-    x0 = read_position_rad()
-    n = int(np.ceil(settings.max_travel_rad / settings.speed_rad_s * rate_hz))
-    t = np.arange(n) / rate_hz
-    # a short hold at the start lets the observers settle before the ramp moves
-    settle = int(round(settings.settle_s * rate_hz))
-    ramp = np.concatenate([np.zeros(settle), settings.speed_rad_s * t])
-    ctrl = Controller(gains, rate_hz, ControlMode.POSITION, position_cmd_rad=ramp)
-    need = max(1, int(round(settings.debounce_s * rate_hz)))
-    above = 0
-    out = ctrl.out[0]
-    for k in range(ctrl.n_ticks):
-        x = read_position_rad() - x0
-        tau = ctrl.step(x)
-        step(tau)
-        if k >= settle and out["f_rfob_nm"] > settings.force_threshold_nm:
-            above += 1
-            if above >= need:
-                return ZeroResult(offset_rad=x0 + float(out["x_meas_rad"]),
-                                  force_nm=float(out["f_rfob_nm"]),
-                                  travel_time_s=(k - settle) / rate_hz, ticks=k + 1)
+
+    def __init__(self, settings: ZeroSettings, gains: GainsConfig, rate_hz: float,
+                 x0_rad: float):
+        self.settings = settings.check()
+        self.rate_hz = float(rate_hz)
+        self.x0_rad = float(x0_rad)
+        n = int(np.ceil(settings.max_travel_rad / settings.speed_rad_s * rate_hz))
+        # a short hold first lets the observers settle before the ramp moves
+        self.settle = int(round(settings.settle_s * rate_hz))
+        ramp = np.concatenate([np.zeros(self.settle),
+                               settings.speed_rad_s * np.arange(n) / rate_hz])
+        self.ctrl = Controller(gains, rate_hz, ControlMode.POSITION, position_cmd_rad=ramp)
+        self.n_ticks = self.ctrl.n_ticks
+        self.need = max(1, int(round(settings.debounce_s * rate_hz)))
+        self.result: ZeroResult | None = None
+        self._above = 0
+        self._k = 0
+        self._out = self.ctrl.out[0]
+
+    def step(self, x_raw_rad: float) -> float:
+        if self.result is not None:
+            return 0.0
+        tau = self.ctrl.step(x_raw_rad - self.x0_rad)
+        k = self._k
+        self._k += 1
+        out = self._out
+        if k >= self.settle and out["f_rfob_nm"] > self.settings.force_threshold_nm:
+            self._above += 1
+            if self._above >= self.need:
+                self.result = ZeroResult(offset_rad=self.x0_rad + float(out["x_meas_rad"]),
+                                         force_nm=float(out["f_rfob_nm"]),
+                                         travel_time_s=(k - self.settle) / self.rate_hz,
+                                         ticks=k + 1)
+                return 0.0
         else:
-            above = 0
-    raise SafetyTripError(
-        f"no contact within {settings.max_travel_rad:g} rad of travel (RFOB force stayed "
-        f"below {settings.force_threshold_nm:g} N m): is an object in the gripper?",
-        reason="zero: no contact",
-    )
+            self._above = 0
+        return tau
+
+    @property
+    def exhausted(self) -> bool:
+        return self._k >= self.n_ticks
+
+    def failure(self) -> SafetyTripError:
+        s = self.settings
+        return SafetyTripError(
+            f"no contact within {s.max_travel_rad:g} rad of travel (RFOB force stayed "
+            f"below {s.force_threshold_nm:g} N m): is an object in the gripper?",
+            reason="zero: no contact",
+        )
 
 
 class SimDirectBench:
@@ -114,13 +136,17 @@ class SimDirectBench:
 
     def zero(self, settings: ZeroSettings, gains: GainsConfig) -> ZeroResult:
         g = self.gripper
-        res = find_contact(g.step_joint, lambda: g.measured_position_rad, settings, gains,
-                           self.rate_hz)
-        self.offset_rad = res.offset_rad
-        return res
+        search = ContactSearch(settings, gains, self.rate_hz, g.measured_position_rad)
+        while not search.exhausted:
+            g.step_joint(search.step(g.measured_position_rad))
+            if search.result is not None:
+                self.offset_rad = search.result.offset_rad
+                return search.result
+        raise search.failure()
 
     def run(self, ctrl: Controller, writer, *, block_s: float = 0.05, pace: bool = False,
-            force_limit_nm: float = float("inf")) -> tuple[str, np.ndarray]:
+            force_limit_nm: float = float("inf"), quantity: str = "position"
+            ) -> tuple[str, np.ndarray]:
         """Step ``ctrl`` to the end of its command; returns (stop reason, log).
 
         The log (LOG_DTYPE, the ticks that ran) is what the writer was given, block by block.

@@ -50,6 +50,8 @@ _NAMED_UNITS: dict[str, str] = {
     "flags": "bitfield",
     "status": "bitfield",
     "fault": "code",
+    "fresh": "bool",
+    "stop_code": "code",
 }
 
 

@@ -1,0 +1,175 @@
+"""A bench over an amplifier link: the real gripper, or the simulated amplifier.
+
+Runs go through hil.runtime's BenchRun (fixed-rate scheduler, safety supervisor,
+recorder process fed through the shared-memory ring); zeroing runs the same
+ContactSearch as the simulated bench, paced by the runtime's scheduler.
+
+Links: any configs/links/*.toml. For a python-can ``virtual`` link the simulated
+amplifier is started in this process on that channel (python-can's virtual bus
+reaches only this process), with the sample named by ``--sample``; for every other
+link the amplifier is whatever answers on it (the real one, or ``hil sim-amp``).
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+
+from hil.drivers.amplifier import AmplifierDriver, Telemetry
+from hil.drivers.link_config import load_link, resolve_link_path
+from hil.errors import HilError, UsageError
+from hil.recording.buslog import BusLogger, LoggingBus
+from hil.recording.simbench import ContactSearch, ZeroResult, ZeroSettings
+from hil.runtime import records as R
+from hil.runtime.config import load_safety_config, load_scheduler_config
+from hil.runtime.run import BenchRun
+from hil.runtime.scheduler import Scheduler
+from hil.runtime.supervisor import Supervisor
+
+
+class ZeroedTelemetry:
+    """The driver's telemetry with the joint position in the zeroed frame (x = 0 at contact)."""
+
+    __slots__ = ("_t", "_off")
+
+    def __init__(self, tel: Telemetry, offset_rad: float):
+        self._t = tel
+        self._off = offset_rad
+
+    @property
+    def position_rad(self) -> float:
+        return self._t.position_rad - self._off
+
+    def __getattr__(self, name: str):
+        return getattr(self._t, name)
+
+
+class ZeroedDriver:
+    """An AmplifierDriver seen in the zeroed frame: what BenchRun drives after ``zero``."""
+
+    def __init__(self, driver: AmplifierDriver, offset_rad: float):
+        self._d = driver
+        self.telemetry = ZeroedTelemetry(driver.telemetry, offset_rad)
+
+    def __getattr__(self, name: str):
+        return getattr(self._d, name)
+
+
+class LinkBench:
+    """One amplifier link for one job (zero, then one run)."""
+
+    dtype = R.RECORD_DTYPE
+    closes_writer = True   # BenchRun's recorder process closes the file
+
+    def __init__(self, spec, rate_hz: float):
+        self.rate_hz = float(rate_hz)
+        path = resolve_link_path(spec.link)
+        self.link = load_link(path)
+        self.label = f"{Path(path).stem} ({self.link.name})" if self.link.name else Path(path).stem
+        self.spec = spec
+        self.offset_rad = 0.0
+        self.sim = None
+        self.bus_logger: BusLogger | None = None
+        can_cfg = self.link.can
+        if can_cfg is not None and can_cfg.interface == "virtual":
+            from hil.sim.inprocess import InProcessAmplifier, make_gripper
+
+            if spec.sample is None:
+                raise UsageError("a virtual link runs the simulated amplifier in this process: "
+                                 "name its sample with --sample")
+            plant = make_gripper(spec.sample, rate_hz, spec.seed, motor_path=spec.motor_path,
+                                 samples_path=spec.samples_path)
+            if spec.gap_rad is not None:
+                plant.rec[0]["gap_rad"] = spec.gap_rad
+            self.sim = InProcessAmplifier(plant, sample=spec.sample, rate_hz=rate_hz,
+                                          channel=can_cfg.channel)
+            self.driver = self.sim.driver(rate_hz=rate_hz)
+        else:
+            if spec.gap_rad is not None:
+                raise UsageError("--gap-rad sets the simulated plant: only for the in-process "
+                                 "simulated bench or a virtual link")
+            self.driver = AmplifierDriver.from_link(self.link, rate_hz=rate_hz)
+        self.simulated = self.sim is not None
+        if spec.bus_log is not None:
+            bus = getattr(self.driver.transport, "bus", None)
+            if bus is None:
+                self.close()
+                raise UsageError(f"--bus-log: {self.label} is a serial link; only CAN frames "
+                                 "are logged in python-can's formats")
+            self.bus_logger = BusLogger(spec.bus_log, force=getattr(spec, "force", False))
+            self.driver.transport.bus = LoggingBus(bus, self.bus_logger)
+
+    def config(self) -> dict:
+        return {"link": self.link.model_dump(), "link_path": str(resolve_link_path(self.spec.link)),
+                "sample": {"name": self.spec.sample}}
+
+    def zero(self, settings: ZeroSettings, gains) -> ZeroResult:
+        """Close slowly until contact, paced by the runtime's scheduler; torque off after."""
+        drv = self.driver
+        if drv.identity is None:
+            drv.connect()
+        tel = drv.enable()
+        search = ContactSearch(settings, gains, self.rate_hz, tel.position_rad)
+        loop = load_scheduler_config(self.spec.scheduler_path).scheduler
+        sched = Scheduler(self.rate_hz, loop, stages=("zero",))
+
+        def tick(i: int) -> bool:
+            tau = search.step(tel.position_rad)
+            if search.result is not None:
+                drv.send_command(0.0)
+                return False
+            drv.exchange(tau)
+            sched.lap(0)
+            return True
+
+        try:
+            sched.run(tick, search.n_ticks)
+        finally:
+            try:
+                drv.send_command(0.0)
+            finally:
+                drv.disable()
+        if search.result is None:
+            raise search.failure()
+        self.offset_rad = search.result.offset_rad
+        return search.result
+
+    def run(self, ctrl, writer, *, pace: bool = True, force_limit_nm: float = float("inf"),
+            quantity: str = "position"):
+        """One BenchRun; the recorder process closes ``writer`` with the run's summary.
+
+        Returns (stop reason, the run's log, the RunResult).
+        """
+        safety = load_safety_config(self.spec.safety_path)
+        sup = Supervisor(safety, self.rate_hz)
+        driver = ZeroedDriver(self.driver, self.offset_rad) if self.offset_rad else self.driver
+        run = BenchRun(driver, ctrl, rate_hz=self.rate_hz, duration_s=None, supervisor=sup,
+                       recorder=writer, link=self.link,
+                       scheduler_cfg=load_scheduler_config(self.spec.scheduler_path),
+                       # the runtime's RMSE for the quantity the run is judged on only
+                       reference_position_rad=writer.ref_x if quantity == "position" else None,
+                       reference_force_nm=writer.ref_f if quantity == "force" else None,
+                       keep_log=True, close_driver=False)
+        res = run.run()
+        log = res.log if res.log is not None else np.zeros(0, R.RECORD_DTYPE)
+        return res.stop_reason, log, res
+
+    def close(self) -> None:
+        try:
+            self.driver.close()
+        finally:
+            try:
+                if self.sim is not None:
+                    self.sim.close()
+            finally:
+                if self.bus_logger is not None:
+                    self.bus_logger.close()
+
+
+def open_link_bench(spec, rate_hz: float) -> tuple[LinkBench, dict]:
+    try:
+        bench = LinkBench(spec, rate_hz)
+    except HilError:
+        raise
+    return bench, bench.config()
