@@ -67,3 +67,25 @@ def paper_force(rate: float = RATE, seconds: float = 10.0, scale: float = 1.0):
 
 def paper_position(rate: float = RATE, seconds: float = 10.0):
     return paper_position_command(rate, seconds)
+
+
+class SlowRawWriter:
+    """A recorder writer that falls behind: sleeps ``delay_s`` per block (picklable)."""
+
+    def __init__(self, path, delay_s: float) -> None:
+        from hil.runtime.recorder import RawRecordWriter
+
+        self.inner = RawRecordWriter(path)
+        self.delay_s = delay_s
+
+    def open(self) -> None:
+        self.inner.open()
+
+    def write_block(self, records) -> None:
+        import time
+
+        time.sleep(self.delay_s)
+        self.inner.write_block(records)
+
+    def close(self, stop_reason, summary) -> None:
+        self.inner.close(stop_reason, summary)

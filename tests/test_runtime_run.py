@@ -290,3 +290,36 @@ def test_mismatched_rates_and_durations_are_refused():
             BenchRun(drv, position_controller(), rate_hz=RATE, duration_s=11.0,
                      supervisor=supervisor())
         drv.close()
+
+
+@pytest.mark.timeout(120)
+def test_a_recorder_that_falls_behind_costs_counted_drops_not_the_deadline(tmp_path):
+    from _runtime_helpers import SlowRawWriter
+
+    path = tmp_path / "slow.raw"
+    with in_process_amp("sponges") as sim:
+        # a 16-record ring (8 ms) and a writer that needs 50 ms per block
+        res, _ = _run(position_controller(), sim, 1.0, ring_s=0.001,
+                      recorder=SlowRawWriter(path, 0.05))
+    assert res.stop_reason == "completed" and res.n_ticks == 2000
+    assert res.dropped > 0
+    assert res.recorded + res.dropped == res.n_ticks
+    records, stop = read_raw_records(path)
+    assert len(records) == res.recorded
+    assert np.all(np.diff(records["tick"]) > 0)  # in order, gaps where records were dropped
+    assert stop["summary"]["dropped"] == res.dropped
+
+
+def test_require_mode_refuses_to_start_and_names_what_failed():
+    from hil.runtime.config import RealtimeConfig
+    from hil.runtime.realtime import RealtimeError
+
+    cfg = SchedulerConfig(realtime=RealtimeConfig(mode="require", cpus=[4095],
+                                                  lock_memory=False))
+    with in_process_amp("sponges") as sim:
+        drv = sim.driver()
+        run = BenchRun(drv, position_controller(), rate_hz=RATE, duration_s=1.0,
+                       supervisor=supervisor(), scheduler_cfg=cfg, clock=FakeClock())
+        with pytest.raises(RealtimeError, match=r"not obtained: CPU affinity \[4095\]: EINVAL"):
+            run.run()
+        assert sim.amp.steps == 0 and sim.amp.torque_free and drv.closed

@@ -68,6 +68,7 @@ def test_stall_costs_exactly_the_deadlines_it_spans(rate_hz, stall_ms, expected)
     assert manual == expected
     assert r.stats.overruns == expected
     assert r.stats.max_consecutive_overruns == expected
+    assert r.stats.late_episodes == (1 if expected else 0)
     assert r.stop_reason == "completed" and r.stats.n_ticks == 200
     late_rows = np.flatnonzero(r.lateness_ns > threshold)
     assert list(late_rows) == list(range(21, 21 + expected))
@@ -89,6 +90,7 @@ def test_consecutive_misses_stop_the_run_with_reason_overrun():
     assert r.stats.n_ticks == 13
     assert r.stats.overruns == 3
     assert r.stats.max_consecutive_overruns == 3
+    assert r.stats.late_episodes == 1
     assert r.stop_slot == 13
 
 
@@ -101,6 +103,7 @@ def test_skip_to_next_skips_and_counts_the_missed_slots():
     # slots 11..15 passed during the stall; the loop resumes on time at slot 16
     assert r.stats.skipped == 5
     assert r.stats.overruns == 5
+    assert r.stats.late_episodes == 1
     assert r.stats.n_ticks == 95
     assert r.stats.lateness_max_us == 0.0
     assert r.stop_reason == "completed"
@@ -115,6 +118,20 @@ def test_skip_to_next_still_stops_after_too_many_missed_slots():
     r = s.run(tick, 100)
     assert r.stop_reason == "overrun"
     assert r.stats.skipped == 7
+
+
+def test_two_stalls_are_two_episodes():
+    clock = FakeClock()
+    s = Scheduler(1000.0, LoopConfig(max_consecutive_late_s=1.0), clock=clock)
+
+    def tick(i):
+        if i in (10, 50):
+            clock.advance_ns(3 * MS + MS // 2)
+        return True
+
+    r = s.run(tick, 100)
+    assert r.stats.overruns == 6 and r.stats.late_episodes == 2
+    assert r.stats.max_consecutive_overruns == 3
 
 
 def test_late_wake_up_counts_even_without_a_long_tick():

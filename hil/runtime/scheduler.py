@@ -137,6 +137,7 @@ class Scheduler:
         row = 0
         overruns = 0
         skipped = 0
+        skip_events = 0
         consecutive = 0
         max_consecutive = 0
         reason = STOP_EXCEPTION
@@ -153,6 +154,7 @@ class Scheduler:
                         missed = k_next - k
                         skipped += missed
                         overruns += missed
+                        skip_events += 1
                         consecutive += missed
                         if consecutive > max_consecutive:
                             max_consecutive = consecutive
@@ -196,13 +198,15 @@ class Scheduler:
                 reason = STOP_COMPLETED
         finally:
             self.result = self._build(reason, k, n_slots, row, lateness, stage_ns, overruns,
-                                      skipped, max_consecutive)
+                                      skipped, skip_events, max_consecutive)
         return self.result
 
     def _build(self, reason: str, k: int, n_slots: int, rows: int, lateness: np.ndarray,
-               stage_ns: np.ndarray, overruns: int, skipped: int,
+               stage_ns: np.ndarray, overruns: int, skipped: int, skip_events: int,
                max_consecutive: int) -> ScheduleResult:
         lat = lateness[:rows].copy()
+        late = lateness[:rows + 1 if rows < n_slots else rows] > self.late_threshold_ns
+        episodes = int(np.count_nonzero(late[1:] & ~late[:-1]) + (late[:1].sum()))
         stg = stage_ns[:, :rows].copy()
         names = (*self.stages, "tick")
         stages = tuple(StageStats(name, *percentiles_us(stg[i])) for i, name in enumerate(names))
@@ -219,6 +223,7 @@ class Scheduler:
             lateness_max_us=mx,
             overruns=overruns,
             skipped=skipped,
+            late_episodes=episodes + skip_events,
             max_consecutive_overruns=max_consecutive,
             max_consecutive_allowed=self.max_consecutive,
             stages=stages,

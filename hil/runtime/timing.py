@@ -27,8 +27,9 @@ class TimingStats:
 
     ``lateness`` is how long after its absolute deadline a tick started. An overrun is a
     tick that started more than ``late_threshold_us`` late (or, with ``skip_to_next``, a
-    slot that was skipped). ``n_ticks`` is the number of ticks that ran, ``n_slots`` the
-    number of deadlines the run was scheduled for.
+    slot that was skipped); ``late_episodes`` counts runs of consecutive overruns (one
+    host stall is one episode, however many deadlines it spans). ``n_ticks`` is the
+    number of ticks that ran, ``n_slots`` the number of deadlines the run was scheduled for.
     """
 
     rate_hz: float
@@ -42,6 +43,7 @@ class TimingStats:
     lateness_max_us: float
     overruns: int
     skipped: int
+    late_episodes: int
     max_consecutive_overruns: int
     max_consecutive_allowed: int
     stages: tuple[StageStats, ...]
@@ -65,9 +67,9 @@ class TimingStats:
             f"rate {self.rate_hz:g} Hz, {self.n_ticks}/{self.n_slots} ticks, policy {self.policy}",
             f"lateness p50 {self.lateness_p50_us:.2f} us  p99 {self.lateness_p99_us:.2f} us  "
             f"max {self.lateness_max_us:.1f} us",
-            f"overruns {self.overruns} (late > {self.late_threshold_us:g} us), skipped "
-            f"{self.skipped}, max consecutive {self.max_consecutive_overruns} "
-            f"(stop at {self.max_consecutive_allowed})",
+            f"overruns {self.overruns} (late > {self.late_threshold_us:g} us) in "
+            f"{self.late_episodes} episodes, skipped {self.skipped}, max consecutive "
+            f"{self.max_consecutive_overruns} (stop at {self.max_consecutive_allowed})",
         ]
         for s in self.stages:
             lines.append(f"  {s.name:<8} p50 {s.p50_us:8.2f} us  p99 {s.p99_us:8.2f} us  "
