@@ -45,7 +45,8 @@ class StepClock:
 
 @pytest.fixture
 def sim():
-    with InProcessAmplifier(rate_hz=1000.0, config=AmplifierConfig(watchdog_timeout_s=1.0)) as s:
+    cfg = AmplifierConfig(watchdog_timeout_s=1.0, torque_limit_nm=1.0)
+    with InProcessAmplifier(rate_hz=1000.0, config=cfg) as s:
         yield s
 
 

@@ -96,7 +96,7 @@ def test_amplifier_config_file_and_errors(tmp_path):
     bad.write_text("torque_limit_nm = -1.0\n")
     with pytest.raises(ConfigError) as e:
         load_amplifier_config(bad)
-    assert str(e.value) == f"{bad}: key 'torque_limit_nm': must be > 0 and <= 10, got -1.0"
+    assert str(e.value) == f"{bad}: key 'torque_limit_nm': must be > 0 and <= 6.5535, got -1.0"
     bad.write_text("position_min_rad = 1.0\nposition_max_rad = 0.5\n")
     with pytest.raises(ConfigError, match="key 'position_min_rad': must be < position_max_rad"):
         load_amplifier_config(bad)
@@ -118,7 +118,7 @@ def test_state_machine_transitions_and_heartbeats():
 
 
 def test_enable_is_refused_in_fault_until_reset():
-    amp, clock = make_amp()
+    amp, clock = make_amp(torque_limit_nm=1.0)
     state_cmd(amp, StateCommand.ENABLE)
     frames = command(amp, 1, 2.0)  # above the 1 Nm limit
     assert fault_reports(frames)[0][:2] == (FaultCode.TORQUE_LIMIT, DeviceState.FAULT)
@@ -263,11 +263,11 @@ def test_parameters_read_write_and_refusals():
     assert param(amp, M.PARAM_WRITE, ParamId.ENCODER_COUNTS_PER_REV, 1000) == (
         ParamResult.READ_ONLY, 6750)
     res, value = param(amp, M.PARAM_READ, ParamId.POSITION_LIMIT_MAX_COUNTS)
-    assert res == ParamResult.OK and value == math.ceil(2.5 / JOINT_RAD_PER_COUNT)
+    assert res == ParamResult.OK and value == math.ceil(2.0 / JOINT_RAD_PER_COUNT)
     state_cmd(amp, StateCommand.ENABLE)
     assert param(amp, M.PARAM_WRITE, ParamId.TORQUE_LIMIT_NM, 0.1)[0] == (
         ParamResult.NOT_WHILE_ENABLED)
-    assert amp.torque_limit_nm == 1.0
+    assert amp.torque_limit_nm == 5.5
     amp.handle(M.PARAM_READ, bytes([0x7E]))
     d = messages.decode(M.PARAM_RESPONSE, of_type(out(amp), M.PARAM_RESPONSE)[0])
     assert d["result"] == ParamResult.UNKNOWN_PARAM

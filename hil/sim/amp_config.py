@@ -28,11 +28,12 @@ class AmplifierConfig(StrictModel):
     node_id: Annotated[int, Field(ge=1, le=31)] = 1
     rate_hz: Annotated[float, Field(gt=0, le=20_000)] = 1000.0
     time_mode: Literal["lockstep", "realtime"] = "lockstep"
-    # Motor-shaft torque limit: commands beyond it are clamped (STATUS torque-limited).
-    torque_limit_nm: Annotated[float, Field(gt=0, le=10)] = 1.0
-    # Joint-side position window: leaving it while enabled faults the amplifier.
+    # Motor-shaft torque limit: a larger command faults (TORQUE_LIMIT). Above the
+    # supervisor's 15 Nm joint limit (configs/safety.toml): the amplifier is the last line.
+    torque_limit_nm: Annotated[float, Field(gt=0, le=6.5535)] = 5.5
+    # Joint-side position window: leaving it while enabled faults (POSITION_LIMIT).
     position_min_rad: Annotated[float, Field(ge=-10, le=10)] = -0.5
-    position_max_rad: Annotated[float, Field(ge=-10, le=10)] = 2.5
+    position_max_rad: Annotated[float, Field(ge=-10, le=10)] = 2.0
     # 0 selects the default max(3 periods, 5 ms).
     watchdog_timeout_s: Annotated[float, Field(ge=0, le=10)] = 0.0
     heartbeat_hz: Annotated[float, Field(gt=0, le=1000)] = 10.0
