@@ -43,6 +43,8 @@ def add_subparser(subparsers: Any) -> None:
     p.add_argument("--samples", type=Path, default=None, metavar="FILE",
                    help="samples TOML (default configs/samples/table2.toml)")
     p.add_argument("--gains", type=Path, default=None, metavar="FILE", help="gains TOML (default configs/gains.toml)")
+    p.add_argument("--motor", type=Path, default=None, metavar="FILE",
+                   help="motor and simulated-plant TOML (default configs/motor.toml)")
     p.add_argument("--seed", type=int, default=0, metavar="N", help="base noise seed (default 0)")
     p.add_argument("--rate-hz", type=float, default=10_000.0, metavar="R", help="loop rate (default 10000)")
     p.add_argument("--rates", default=None, metavar="LIST",
@@ -132,6 +134,7 @@ def run(args: argparse.Namespace) -> int:
     keep = parse_trials(args.trial, experiments, patterns, samples, samples_path)
     base = rp.ReproduceConfig(
         experiments=experiments, patterns=patterns, samples_path=samples_path, gains_path=args.gains,
+        motor_path=args.motor,
         rate_hz=args.rate_hz, duration_s=args.duration_s, repeats=args.repeats, seed=args.seed,
         jobs=args.jobs,
     )
