@@ -289,7 +289,8 @@ class BenchRun:
         sres: ScheduleResult | None = None
         log = np.zeros(n, R.RECORD_DTYPE) if self.keep_log else np.zeros(1, R.RECORD_DTYPE)
         log_f, log_i = R.block_views(log)
-        sq = np.zeros(3)  # running sums: squared position error, squared force error, count
+        # running sums: squared position error, squared force error, ticks, ticks not fresh
+        sq = np.zeros(4)
         try:
             writer = self._make_writer()
             if writer is not None:
@@ -397,6 +398,8 @@ class BenchRun:
             e = out_f[i_ffb] - ref_f[i]
             sq[1] += e * e
             sq[2] += 1.0
+            if not fresh:
+                sq[3] += 1.0
             if ring is not None:
                 s = slot_of()
                 if s >= 0:
@@ -521,7 +524,7 @@ class BenchRun:
         est["alpha_a"] = float(o["alpha_a"])
         stats = getattr(self.driver, "stats", None)
         link = {k: int(v) for k, v in vars(stats).items()} if stats is not None else {}
-        not_fresh = int(np.count_nonzero(log["fresh"][:n_ticks] == 0)) if self.keep_log else -1
+        not_fresh = int(sq[3])
         stop_t = (n_ticks - 1) / self.rate_hz if n_ticks else 0.0
         if trip is not Trip.NONE and not math.isnan(self.supervisor.trip_t_s):
             stop_t = self.supervisor.trip_t_s
