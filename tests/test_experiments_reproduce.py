@@ -111,8 +111,11 @@ def test_two_jobs_give_the_same_numbers_as_one(quick):
 
 
 def test_repeats_are_independent_draws():
-    r = rp.run(replace(QUICK, repeats=2, experiments=("position",), patterns=(PATTERNS[3],)))
+    calls = []
+    r = rp.run(replace(QUICK, repeats=2, experiments=("position",), patterns=(PATTERNS[3],)),
+               progress=lambda done, total: calls.append((done, total)))
     assert len(r.trials) == 24 and len(r.demos) == 4
+    assert calls == [(k, 28) for k in range(29)]   # 0, then one call per finished task
     by = {(t.sample_number, t.method, t.repeat): t for t in r.trials}
     for (sn, m, rep), t in by.items():
         if rep == 1:

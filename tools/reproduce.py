@@ -216,9 +216,9 @@ def _print(main, sweep, json_path: Path, out_dir: Path) -> None:
     from hil.experiments.stats import TEST_NAME
     from hil.experiments.tables import comparison_rows, pattern_rows, rate_rows, rich_table
 
-    con = Console()
+    con = Console(highlight=False)
     if not con.is_terminal:
-        con = Console(width=140)  # piped to a file or CI log: do not squeeze the tables to 80 columns
+        con = Console(width=140, highlight=False)  # piped to a file or CI log: do not squeeze the tables to 80 columns
     m, t = main.meta, main.timing
     con.print(rich_table(f"Per pattern, ground truth ({m['rate_hz'] / 1000:g} kHz, {TEST_NAME})",
                          pattern_rows(main, "truth")))

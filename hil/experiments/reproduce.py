@@ -30,6 +30,7 @@ from __future__ import annotations
 
 import multiprocessing
 import os
+import signal
 import time
 from collections.abc import Callable
 from concurrent.futures import FIRST_COMPLETED, Future, ProcessPoolExecutor, wait
@@ -202,6 +203,13 @@ def _init_worker(gains: GainsConfig, plant_cfg: MotorFile, samples: dict[str, Sa
     )
 
 
+def _pool_init(*args) -> None:
+    # Ctrl-C goes to the whole process group: let the parent handle it and shut the pool down,
+    # instead of every worker printing its own KeyboardInterrupt traceback.
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
+    _init_worker(*args)
+
+
 def _gripper(sample: str, seed: int) -> SimulatedGripper:
     return SimulatedGripper(_CTX["plant"], _CTX["samples"][sample], 1.0 / _CTX["rate_hz"], seed=seed)
 
@@ -323,7 +331,7 @@ def _run_pool(p: Plan, jobs: int, init_args: tuple, demo_tables: dict, on_demo, 
     # fork: workers inherit the compiled functions warmed up above (no second compile)
     ctx = multiprocessing.get_context("fork" if "fork" in multiprocessing.get_all_start_methods() else None)
     waiting = list(p.replays)
-    with ProcessPoolExecutor(max_workers=jobs, mp_context=ctx, initializer=_init_worker,
+    with ProcessPoolExecutor(max_workers=jobs, mp_context=ctx, initializer=_pool_init,
                              initargs=init_args) as pool:
         pending: dict[Future, str] = {pool.submit(_run_demo, d): "demo" for d in p.demos}
         try:
