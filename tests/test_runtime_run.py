@@ -144,6 +144,9 @@ def test_blended_demonstrations_asking_ten_times_the_limit_trip_online(tmp_path)
         # force limit above the command limit: the command, not the force, must trip first
         res, drv = _run(ctrl, sim, 5.0, recorder=RawRecordWriter(path),
                         sup=supervisor(force_limit_nm=2.0, force_command_limit_nm=1.0))
+        # lockstep: one plant step per command. Ticks 0..k-1 sent their commands, tick k
+        # sent zero torque instead, then DISABLE: torque-free one period after the trip.
+        assert sim.amp.steps == res.n_ticks
         assert sim.amp.torque_free and sim.amp.torque_cmd_nm == 0.0
     assert res.stop_reason == "force_command_limit"
     log = res.log

@@ -243,6 +243,7 @@ class BenchRun:
         self.ref_f = self._reference(reference_force_nm, ControlMode.FORCE, 3)
         self.result: RunResult | None = None
         self._stopped = False
+        self._enabling = False  # set once ENABLE may have reached the amplifier
 
     def _reference(self, given: np.ndarray | None, mode: ControlMode, col: int) -> np.ndarray:
         c = self.controller
@@ -309,6 +310,7 @@ class BenchRun:
                 session = RealtimeSession(rt_cfg, duration_s=n / self.rate_hz)
                 rt_report = session.__enter__()
                 try:
+                    self._enabling = True
                     drv.enable()
                     try:
                         sres = sched.run(tick, n)
@@ -498,7 +500,7 @@ class BenchRun:
                  summary: dict) -> RecorderReport | None:
         report = None
         try:
-            if not self._stopped:
+            if self._enabling and not self._stopped:
                 self._stop_motor_now()
         finally:
             try:
