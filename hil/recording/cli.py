@@ -64,6 +64,9 @@ def add_bench_args(p: argparse.ArgumentParser, *, rate: bool = True,
     g.add_argument("--link", metavar="CONFIG",
                    help=f"link config: configs/links/NAME.toml or a path; '{SIM_LINK}' "
                         "(default) is the in-process simulated bench")
+    g.add_argument("--channel", metavar="CHANNEL",
+                   help="override the link's CAN channel or serial URL (e.g. the pty path "
+                        "'hil sim-amp' printed)")
     g.add_argument("--sample", metavar="NAME",
                    help="simulated sample (configs/samples/table2.toml), or the real object's label")
     g.add_argument("--samples", type=Path, metavar="FILE", default=DEFAULT_SAMPLES_PATH,
@@ -112,6 +115,7 @@ def bench_spec(args: argparse.Namespace, jf: JobFile) -> BenchSpec:
         gains_path=args.gains,
         safety_path=args.safety,
         scheduler_path=args.scheduler,
+        channel=args.channel,
         seed=args.seed if args.seed is not None else j.seed,
         pace=bool(args.pace),
         gap_rad=args.gap_rad if args.gap_rad is not None else j.gap_rad,

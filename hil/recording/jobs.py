@@ -54,6 +54,7 @@ class BenchSpec:
     pace: bool = False
     gap_rad: float | None = None
     bus_log: Path | None = None
+    channel: str | None = None      # overrides the link's CAN channel / serial URL
 
     @property
     def simulated_direct(self) -> bool:
@@ -112,6 +113,9 @@ def _open_bench(spec: BenchSpec, rate_hz: float) -> tuple[SimDirectBench, dict]:
         if spec.bus_log is not None:
             raise UsageError("--bus-log: the in-process simulated bench has no bus; give a "
                              "--link (e.g. virtual) to log CAN frames")
+        if spec.channel is not None:
+            raise UsageError("--channel: the in-process simulated bench has no link; give a "
+                             "--link too")
         return _open_sim(spec, rate_hz)
     from hil.recording.linkbench import open_link_bench  # needs hil.runtime and hil.drivers
 

@@ -65,7 +65,7 @@ class LinkBench:
     def __init__(self, spec, rate_hz: float):
         self.rate_hz = float(rate_hz)
         path = resolve_link_path(spec.link)
-        self.link = load_link(path)
+        self.link = _with_channel(load_link(path), spec.channel)
         self.label = f"{Path(path).stem} ({self.link.name})" if self.link.name else Path(path).stem
         self.spec = spec
         self.offset_rad = 0.0
@@ -165,6 +165,15 @@ class LinkBench:
             finally:
                 if self.bus_logger is not None:
                     self.bus_logger.close()
+
+
+def _with_channel(link, channel: str | None):
+    """The link with its CAN channel or serial URL replaced (e.g. a pty sim-amp printed)."""
+    if channel is None:
+        return link
+    if link.can is not None:
+        return link.model_copy(update={"can": link.can.model_copy(update={"channel": channel})})
+    return link.model_copy(update={"serial": link.serial.model_copy(update={"url": channel})})
 
 
 def open_link_bench(spec, rate_hz: float) -> tuple[LinkBench, dict]:
