@@ -79,3 +79,20 @@ def test_capture_with_zero_starts_at_contact(tmp_path, capsys):
     assert nz.channel("true_force_nm").max() < 0.8 * peak
     # ground truth is in the zeroed frame too, so its RMSE stays small
     assert z.summary["rmse_true"] < 0.03
+
+
+@pytest.mark.timeout(60)
+def test_job_file_asks_for_zeroing(tmp_path, capsys):
+    job = tmp_path / "job.toml"
+    job.write_text('[job]\nrate_hz = 1000.0\nduration_s = 1.0\nsample = "sponges"\n'
+                   "gap_rad = 0.12\n\n[zero]\nenabled = true\nforce_threshold_nm = 0.03\n")
+    assert hil("capture", "position", "--config", job, "-o", tmp_path / "z.mcap") == 0
+    rec = read_recording(tmp_path / "z.mcap")
+    assert rec.rate_hz == 1000.0 and rec.n_samples == 1000 and rec.sample == "sponges"
+    assert rec.metadata["zero"]["offset_rad"] == pytest.approx(0.12, abs=0.03)
+    assert rec.metadata["zero"]["force_nm"] > 0.03
+    # the command line wins over the file
+    assert hil("capture", "position", "--config", job, "--gap-rad", 0.3,
+               "-o", tmp_path / "z2.mcap") == 0
+    assert read_recording(tmp_path / "z2.mcap").metadata["zero"]["offset_rad"] == \
+        pytest.approx(0.3, abs=0.03)
