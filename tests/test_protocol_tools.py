@@ -59,3 +59,21 @@ def test_decode_rejects_bad_input(capsys):
     )
     assert main(["protocol", "decode", "0703010160e216010101031bc300", "--serial"]) == 2
     assert "error: frame rejected (crc): CRC-16 mismatch" in capsys.readouterr().err
+
+
+def test_doc_tables_are_current(capsys):
+    from firmware_protocol import doc_tables
+
+    assert doc_tables.docs_are_current(), "run 'hil protocol docs' and commit docs/protocol.md"
+    assert main(["protocol", "docs", "--check"]) == 0
+    text = doc_tables.DOC_PATH.read_text(encoding="utf-8")
+    for name in doc_tables.SECTIONS:
+        assert f"<!-- BEGIN GENERATED: {name} -->" in text
+    # Every message and parameter is described.
+    from firmware_protocol.enums import MessageType
+    from firmware_protocol.params import PARAMS
+
+    for mt in MessageType:
+        assert f"### {mt.name} (type 0x{int(mt):02X}" in text
+    for p in PARAMS.values():
+        assert f"`{p.name}`" in text

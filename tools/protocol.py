@@ -6,6 +6,7 @@ Examples::
     hil protocol dbc --check         # exit 1 if the shipped DBC is stale
     hil protocol dbc --node-id 3 --output node3.dbc
     hil protocol vectors [--check]   # firmware_protocol/vectors/golden.json
+    hil protocol docs [--check]      # generated tables of docs/protocol.md
     hil protocol decode 0160e31600000000 --can-id 0x061
     hil protocol decode 0703010160e316010101031bc300 --serial
 """
@@ -37,6 +38,9 @@ def add_subparser(subparsers: Any) -> None:
     v.add_argument("--check", action="store_true", help="exit 1 if the file is stale")
     v.add_argument("--output", type=Path, default=None, help="path (default: the shipped file)")
     v.set_defaults(func=_vectors)
+    g = sub.add_parser("docs", help="rewrite the generated tables of docs/protocol.md")
+    g.add_argument("--check", action="store_true", help="exit 1 if the tables are stale")
+    g.set_defaults(func=_docs)
     x = sub.add_parser("decode", help="decode one frame given in hex")
     x.add_argument("hex", help="payload (with --can-id) or full serial frame (with --serial)")
     how = x.add_mutually_exclusive_group(required=True)
@@ -74,6 +78,23 @@ def _vectors(args: argparse.Namespace) -> int:
         return 1
     vectors.write_vectors(path)
     print(f"wrote {path}")
+    return 0
+
+
+def _docs(args: argparse.Namespace) -> int:
+    from firmware_protocol import doc_tables
+
+    path = doc_tables.DOC_PATH
+    if not path.exists():
+        raise UsageError(f"{path} not found (run from a source checkout)")
+    if args.check:
+        if doc_tables.docs_are_current(path):
+            print(f"{path}: generated tables up to date")
+            return 0
+        print(f"{path}: generated tables STALE; run 'hil protocol docs'", file=sys.stderr)
+        return 1
+    doc_tables.update_docs(path)
+    print(f"updated {path}")
     return 0
 
 
