@@ -326,3 +326,22 @@ def test_require_mode_refuses_to_start_and_names_what_failed():
         with pytest.raises(RealtimeError, match=r"not obtained: CPU affinity \[4095\]: EINVAL"):
             run.run()
         assert sim.amp.steps == 0 and sim.amp.torque_free and drv.closed
+
+
+@pytest.mark.timeout(60)
+def test_no_amplifier_on_the_link_is_a_start_up_error(tmp_path):
+    from hil.drivers.amplifier import AmplifierDriver
+    from hil.drivers.transports import CanTransport
+    from hil.errors import LinkTimeoutError
+
+    drv = AmplifierDriver(CanTransport(1, interface="virtual", channel="hil-test-nobody"),
+                          rate_hz=RATE, reply_timeout_s=0.05)
+    path = tmp_path / "none.raw"
+    run = BenchRun(drv, position_controller(), rate_hz=RATE, duration_s=1.0,
+                   supervisor=supervisor(), recorder=RawRecordWriter(path),
+                   scheduler_cfg=NO_RT, clock=FakeClock())
+    with pytest.raises(LinkTimeoutError, match="no IDENTITY within 0.05 s"):
+        run.run()
+    assert drv.closed and run.result is None
+    records, stop = read_raw_records(path)
+    assert len(records) == 0 and stop["stop_reason"].startswith("not started: LinkTimeoutError")

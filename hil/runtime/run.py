@@ -59,6 +59,19 @@ from hil.runtime.timing import TimingStats
 STAGES = ("control", "io", "handoff")
 
 
+def _classify(exc: BaseException) -> tuple[Trip, str]:
+    """The stop reason of an exception that ended a started run."""
+    if isinstance(exc, LinkTimeoutError):
+        return Trip.TELEMETRY_TIMEOUT, str(exc)
+    if isinstance(exc, AmplifierFaultError):
+        return Trip.AMPLIFIER_FAULT, str(exc)
+    if isinstance(exc, DriverError):
+        return Trip.LINK_LOST, str(exc)
+    if isinstance(exc, KeyboardInterrupt):
+        return Trip.INTERRUPTED, "interrupted (Ctrl-C)"
+    return Trip.EXCEPTION, f"{type(exc).__name__}: {exc}"
+
+
 @dataclass
 class RunResult:
     """What a :class:`BenchRun` did.
@@ -319,20 +332,14 @@ class BenchRun:
                         self._zero_and_disable()
                 finally:
                     session.__exit__(None, None, None)
-        except LinkTimeoutError as exc:
-            trip, detail = Trip.TELEMETRY_TIMEOUT, str(exc)
-        except AmplifierFaultError as exc:
-            trip, detail = Trip.AMPLIFIER_FAULT, str(exc)
-        except DriverError as exc:
-            trip, detail = Trip.LINK_LOST, str(exc)
-        except KeyboardInterrupt:
-            trip, detail = Trip.INTERRUPTED, "interrupted (Ctrl-C)"
-        except HilError:
-            self._cleanup(ring, rec_proc, "error", {})
-            raise
         except BaseException as exc:
-            trip, detail = Trip.EXCEPTION, f"{type(exc).__name__}: {exc}"
-            bug = exc
+            if not self._enabling and not isinstance(exc, KeyboardInterrupt):
+                # failed before the amplifier could be enabled: a start-up error, raised
+                self._cleanup(ring, rec_proc, f"not started: {type(exc).__name__}: {exc}", {})
+                raise
+            trip, detail = _classify(exc)
+            if trip is Trip.EXCEPTION:
+                bug = exc
         if trip is Trip.NONE and sup.trip is not Trip.NONE:
             trip, detail = sup.trip, sup.detail
         elif trip is Trip.NONE and sres is not None and sres.stop_reason == STOP_OVERRUN:
