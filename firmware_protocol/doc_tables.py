@@ -9,7 +9,7 @@ from pathlib import Path
 
 from firmware_protocol.can_ids import can_id
 from firmware_protocol.enums import FAULT_MEANINGS, LATCHING_FAULTS, FaultCode
-from firmware_protocol.fields import Field, _fmt_limit
+from firmware_protocol.fields import Field, format_limit
 from firmware_protocol.link_budget import cyclic_budget
 from firmware_protocol.messages import MESSAGES
 from firmware_protocol.params import PARAMS
@@ -47,7 +47,7 @@ def _range(f: Field) -> str:
     if f.kind == "reserved":
         return "0"
     unit = f" {f.unit}" if f.unit else ""
-    return f"{_fmt_limit(f.value_min)} .. {_fmt_limit(f.value_max)}{unit}"
+    return f"{format_limit(f.value_min)} .. {format_limit(f.value_max)}{unit}"
 
 
 def messages_table() -> str:
@@ -90,7 +90,7 @@ def params_table() -> str:
     for p in PARAMS.values():
         rows.append(
             f"| 0x{int(p.id):02X} | `{p.name}` | {p.unit or '-'} | {p.scale or 1} | "
-            f"{_fmt_limit(p.lo)} .. {_fmt_limit(p.hi)} | {_fmt_limit(p.default)} | "
+            f"{format_limit(p.lo)} .. {format_limit(p.hi)} | {format_limit(p.default)} | "
             f"{'read-only' if p.read_only else 'read/write'} | {_cell(p.doc)} |"
         )
     return "\n".join(rows) + "\n"

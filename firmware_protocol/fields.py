@@ -31,7 +31,7 @@ def raw_shape(subcon: c.Construct) -> tuple[int, bool]:
     raise TypeError(f"unsupported raw field type {type(subcon).__name__}")
 
 
-def _fmt_limit(value: float) -> str:
+def format_limit(value: float) -> str:
     """A limit as a human reads it (6.5535, not 6.553499999999999)."""
     if isinstance(value, int):
         return str(value)
@@ -81,9 +81,9 @@ class Field(c.Adapter):
         if value != value or (isinstance(value, float) and math.isinf(value)):
             return EncodeError(f"Expected {where} to be a finite number {msg}")
         if low:
-            limit = f"greater than or equal to {_fmt_limit(self.value_min)}{self._unit_suffix()}"
+            limit = f"greater than or equal to {format_limit(self.value_min)}{self._unit_suffix()}"
         else:
-            limit = f"less than or equal to {_fmt_limit(self.value_max)}{self._unit_suffix()}"
+            limit = f"less than or equal to {format_limit(self.value_max)}{self._unit_suffix()}"
         return EncodeError(f"Expected {where} {limit} {msg}")
 
     def _as_int(self, obj: Any) -> int:

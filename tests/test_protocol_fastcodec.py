@@ -155,3 +155,63 @@ def test_unwrap_accumulates_an_encoder_through_many_wraps():
         unwrapped += fastcodec.unwrap_delta(raw, last, fastcodec.ENCODER_COUNT_MODULUS)
         last = raw
     assert unwrapped == true_count
+
+
+def _synthetic_spec():
+    """A layout unlike any real message (signed middle bit field, reserved bits inside a
+    word, scaled 16-bit field) to show the generator is generic."""
+    import construct as c
+
+    from firmware_protocol.fields import (
+        BitWord,
+        IntField,
+        ModularField,
+        ReservedField,
+        ScaledField,
+    )
+    from firmware_protocol.messages import _f, _message
+
+    return _message(
+        MessageType.IDENTITY, "host->device", "synthetic", "test only",
+        _f(ScaledField(c.Int16sl, "a_nm", scale=0.001, unit="Nm", raw_lo=-30000,
+                       raw_hi=30000)),
+        "_word0" / BitWord(  # bits 31-24 b, 23-14 c_rad, 13-12 reserved, 11-0 d
+            _f(ModularField(c.BitsInteger(8), "b")),
+            _f(ScaledField(c.BitsInteger(10, signed=True), "c_rad", scale=0.01, unit="rad")),
+            _f(ReservedField(c.BitsInteger(2), "reserved")),
+            _f(IntField(c.BitsInteger(12, signed=True), "d", lo=-1000, hi=1000)),
+        ),
+        _f(IntField(c.Int16ul, "e")),
+    )
+
+
+def test_generator_is_generic_over_layouts():
+    from _protocol_strategies import field_values
+
+    from firmware_protocol import messages as m
+
+    spec = _synthetic_spec()
+    enc, dec, src = fastcodec._Gen(spec).build()
+    assert spec.size == 8 and "_unpack(payload)" in src
+    names = [f.field_name for f in spec.fields()]
+    assert names == ["a_nm", "b", "c_rad", "d", "e"]
+
+    @settings(max_examples=800, deadline=None)
+    @given(st.fixed_dictionaries({f.field_name: field_values(f) for f in spec.fields()}))
+    def check(fields):
+        obj = m._nest(spec, fields)
+        slow = spec.struct.build(obj)
+        assert enc(*[fields[n] for n in names]) == slow
+        parsed = spec.struct.parse(slow)
+        flat = {k: v for k, v in parsed.items() if k != "_io" and not k.startswith("_word")}
+        flat.update({k: v for k, v in parsed["_word0"].items()
+                     if k not in ("_io", "reserved")})
+        assert dec(slow) == tuple(flat[n] for n in names)
+
+    check()
+    # Reserved bits inside the word are checked by the fast decoder too.
+    good = enc(0.0, 0, 0.0, 0, 0)
+    bad = bytearray(good)
+    bad[3] |= 0x10  # word bit 12: reserved
+    with pytest.raises(FrameError):
+        dec(bytes(bad))
