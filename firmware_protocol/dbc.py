@@ -120,5 +120,9 @@ def write_dbc(path: Path = DBC_PATH, node_id: int = DEFAULT_NODE_ID) -> Path:
 
 
 def dbc_is_current(path: Path = DBC_PATH, node_id: int = DEFAULT_NODE_ID) -> bool:
-    """True if ``path`` holds exactly what the definitions generate now."""
-    return path.exists() and path.read_bytes() == dbc_text(node_id).encode("utf-8")
+    """True if ``path`` holds what the definitions generate now (line ends aside, in case a
+    checkout converted cantools' CRLF)."""
+    if not path.exists():
+        return False
+    want = dbc_text(node_id).encode("utf-8").replace(b"\r\n", b"\n")
+    return path.read_bytes().replace(b"\r\n", b"\n") == want

@@ -110,3 +110,36 @@ def test_dbc_for_another_node(tmp_path):
     assert dbc.dbc_is_current(path, node_id=5) and not dbc.dbc_is_current(path, node_id=1)
     sig = db.get_message_by_name("COMMAND").get_signal_by_name("torque_ref_nm")
     assert (sig.scale, sig.minimum, sig.maximum, sig.unit) == (1e-6, -6.5536, 6.5535, "Nm")
+
+
+@pytest.mark.timeout(10)
+def test_cyclic_exchange_over_python_can_virtual_bus():
+    from firmware_protocol import fastcodec
+
+    host = can.Bus(interface="virtual", channel="protocol-test", receive_own_messages=False)
+    amp = can.Bus(interface="virtual", channel="protocol-test", receive_own_messages=False)
+    try:
+        counter = CanFrameCounter()
+        for seq in range(1, 40):
+            host.send(can.Message(arbitration_id=can_id(MessageType.COMMAND, 2),
+                                  data=fastcodec.encode_command(seq, seq * 0.01),
+                                  is_extended_id=False))
+            rx = amp.recv(timeout=1.0)
+            mt, node, fields = counter.accept(rx.arbitration_id, rx.data)
+            assert (mt, node, fields["seq"]) == (MessageType.COMMAND, 2, seq)
+            amp.send(can.Message(arbitration_id=can_id(MessageType.TELEMETRY, 2),
+                                 data=fastcodec.encode_telemetry(seq * 100, fields[
+                                     "torque_ref_nm"], 1, fields["seq"], seq * 1000),
+                                 is_extended_id=False))
+            rx = host.recv(timeout=1.0)
+            enc, torque, status, echo, t_us = fastcodec.decode_telemetry(rx.data)
+            assert (enc, status, echo, t_us) == (seq * 100, 1, seq, seq * 1000)
+            assert torque == pytest.approx(seq * 0.01, abs=5e-5)
+        # A frame for an unknown function code is counted, not raised.
+        host.send(can.Message(arbitration_id=0x7C2, data=bytes(8), is_extended_id=False))
+        rx = amp.recv(timeout=1.0)
+        assert counter.accept(rx.arbitration_id, rx.data) is None
+        assert counter.frames_ok == 39 and counter.rejected == {"unknown_id": 1}
+    finally:
+        host.shutdown()
+        amp.shutdown()
