@@ -173,3 +173,37 @@ def test_deframer_counts_each_reason():
     ]
     assert d.idle_delimiters == 2
     assert d.rejected == {"crc": 1, "length": 1}
+
+
+@pytest.mark.timeout(15)
+def test_frames_over_a_real_pseudo_terminal_with_garbage():
+    import os
+
+    import serial
+
+    master, slave = os.openpty()
+    port = serial.Serial(os.ttyname(slave), baudrate=3_000_000, timeout=0.2)  # sets raw mode
+    try:
+        frames = _frames(300, seed=9)
+        wire = bytearray()
+        for i, f in enumerate(frames):
+            if i % 50 == 25:
+                wire += b"\r\n\x11\x13\xff\x7f garbage \x03"  # control chars a tty could eat
+            wire += frame(*f)
+        d = Deframer()
+        got = []
+        sent = 0
+        while sent < len(wire) or len(got) < len(frames):
+            if sent < len(wire):
+                sent += os.write(master, bytes(wire[sent:sent + 256]))
+            chunk = port.read(max(1, port.in_waiting))
+            if not chunk and sent >= len(wire):
+                break
+            got += d.feed(chunk)
+        assert got == frames
+        # Each garbage run (no 0x00) merges with the next frame: counted once, frame kept.
+        assert d.frames_ok == 300 and d.rejected == {"overflow": 6} and d.resynced == 6
+    finally:
+        port.close()
+        os.close(master)
+        os.close(slave)
