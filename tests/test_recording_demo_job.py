@@ -13,7 +13,7 @@ from hil.recording.linkbench import _with_channel
 @pytest.mark.slow
 @pytest.mark.timeout(120)
 def test_run_demo_writes_files_and_adaptive_wins(tmp_path):
-    res = run_demo(tmp_path, a="balloons", b="hard_springs", c="sponges", rate_hz=1000.0,
+    res = run_demo(tmp_path, a="balloons", b="vinyl_balls", c="sponges", rate_hz=1000.0,
                    duration_s=10.0, progress=False)
     for name in ("demo-a", "demo-b", "mrs-a", "mrs-b", "adaptive"):
         assert read_recording(tmp_path / f"{name}.mcap").stop_reason == "completed"

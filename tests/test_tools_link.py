@@ -26,7 +26,9 @@ ROOT = Path(__file__).resolve().parent.parent
 # Tests on a shared 2-core VM: ride through stalls (an overrun stop is a timing result,
 # measured by bench/ scripts, not something a unit test may fail on) and take no SCHED_FIFO.
 SCHED = ROOT / "tests" / "data" / "scheduler-lenient.toml"
-LINK = ["--link", "virtual", "--rate-hz", "1000", "--scheduler", str(SCHED)]
+# The amplifier's command watchdog is wall-clock: 0.5 s rides through a loaded CI machine.
+LINK = ["--link", "virtual", "--rate-hz", "1000", "--scheduler", str(SCHED),
+        "--watchdog-ms", "500"]
 
 
 def hil(*argv) -> int:
@@ -43,7 +45,7 @@ def test_capture_replay_report_over_the_virtual_link(tmp_path, capsys):
                "--seed", 2, "-o", d / "b.mcap") == 0
     # soft samples: the simulated amplifier clamps the motor torque (configs/amplifier.toml)
     assert hil("replay", d / "a.mcap", d / "b.mcap", "--sample", "puffs", "--link", "virtual",
-               "--scheduler", SCHED, "-o", d / "ad.mcap") == 0
+               "--scheduler", SCHED, "--watchdog-ms", 500, "-o", d / "ad.mcap") == 0
     capsys.readouterr()
     for name in ("a", "b", "ad"):
         rec = read_recording(d / f"{name}.mcap")

@@ -60,6 +60,6 @@ def _print_outcome(verb: str, out) -> None:
         line += (f"; RMSE {s['quantity']} {s['rmse_measured']:.5f} {s['unit']}"
                  + (f" (truth {s['rmse_true']:.5f})" if "rmse_true" in s else ""))
     print(line)
-    detail = s.get("runtime", {}).get("stop_detail")
+    detail = s.get("stop_detail")
     if out.stop_reason != "completed" and detail:
         print(f"stopped: {detail}")

@@ -79,6 +79,9 @@ def add_bench_args(p: argparse.ArgumentParser, *, rate: bool = True,
                    help="safety limits (default: configs/safety.toml)")
     g.add_argument("--scheduler", type=Path, metavar="FILE",
                    help="loop and real-time settings of link runs (default: configs/scheduler.toml)")
+    g.add_argument("--watchdog-ms", type=float, metavar="MS",
+                   help="set the amplifier's command watchdog (links only; default: the "
+                        "amplifier's own, max(3 periods, 5 ms) for the simulated one)")
     g.add_argument("--seed", type=int, help="noise seed of the simulated plant")
     g.add_argument("--gap-rad", type=float, metavar="RAD",
                    help="simulated bench: free travel before contact (overrides motor.toml)")
@@ -116,6 +119,7 @@ def bench_spec(args: argparse.Namespace, jf: JobFile) -> BenchSpec:
         safety_path=args.safety,
         scheduler_path=args.scheduler,
         channel=args.channel,
+        watchdog_ms=args.watchdog_ms,
         seed=args.seed if args.seed is not None else j.seed,
         pace=bool(args.pace),
         gap_rad=args.gap_rad if args.gap_rad is not None else j.gap_rad,

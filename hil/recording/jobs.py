@@ -29,6 +29,7 @@ from hil.recording.reader import Recording, read_recording
 from hil.recording.simbench import SimDirectBench, ZeroResult, ZeroSettings
 from hil.recording.units import infer_units
 from hil.runtime.config import load_safety_config
+from hil.runtime.supervisor import Supervisor
 from hil.sim.plant import DEFAULT_MOTOR_PATH, load_plant_config
 from hil.sim.samples import DEFAULT_SAMPLES_PATH, load_samples
 
@@ -55,6 +56,7 @@ class BenchSpec:
     gap_rad: float | None = None
     bus_log: Path | None = None
     channel: str | None = None      # overrides the link's CAN channel / serial URL
+    watchdog_ms: float | None = None  # sets the amplifier's command watchdog (links only)
 
     @property
     def simulated_direct(self) -> bool:
@@ -113,9 +115,9 @@ def _open_bench(spec: BenchSpec, rate_hz: float) -> tuple[SimDirectBench, dict]:
         if spec.bus_log is not None:
             raise UsageError("--bus-log: the in-process simulated bench has no bus; give a "
                              "--link (e.g. virtual) to log CAN frames")
-        if spec.channel is not None:
-            raise UsageError("--channel: the in-process simulated bench has no link; give a "
-                             "--link too")
+        if spec.channel is not None or spec.watchdog_ms is not None:
+            raise UsageError("--channel/--watchdog-ms: the in-process simulated bench has no "
+                             "link and no amplifier; give a --link too")
         return _open_sim(spec, rate_hz)
     from hil.recording.linkbench import open_link_bench  # needs hil.runtime and hil.drivers
 
@@ -148,27 +150,33 @@ def _units(dtype: np.dtype) -> dict[str, str]:
     return infer_units(dtype, {k: v for k, v in OUT_UNITS.items() if k in dtype.names})
 
 
-def _run(bench, ctrl: Controller, writer: JobWriter, spec: BenchSpec, quantity: str,
-         force_limit_nm: float) -> tuple[str, dict, int]:
+def _run(bench, ctrl: Controller, writer: JobWriter, spec: BenchSpec, quantity: str
+         ) -> tuple[str, dict, int]:
     """Run and close the file. Over a link, BenchRun's recorder process closes it with
     the runtime's summary (its RMSE figures); here, with the same RMSE from the log."""
     closes = getattr(bench, "closes_writer", False)
+    safety = load_safety_config(spec.safety_path)
     try:
-        got = bench.run(ctrl, writer, pace=spec.pace, force_limit_nm=force_limit_nm,
-                        quantity=quantity)
+        if closes:
+            reason, log, rr = bench.run(ctrl, writer, safety=safety, quantity=quantity)
+            detail = rr.stop_detail
+        else:
+            sup = Supervisor(safety, ctrl.rate_hz,
+                             check_estimator=ctrl.mode is ControlMode.ADAPTIVE)
+            reason, log, detail = bench.run(ctrl, writer, supervisor=sup, pace=spec.pace,
+                                            quantity=quantity)
     except BaseException as exc:
         if not closes:
             reason = "interrupted" if isinstance(exc, KeyboardInterrupt) else (
                 f"error: {type(exc).__name__}: {exc}")
             writer.close(reason, {})
         raise
-    reason, log = got[0], got[1]
     summary = _summary(log, writer, quantity)
+    summary["stop_detail"] = detail
     if closes:
-        rr = got[2]
         summary["runtime"] = {"rmse_position_rad": rr.rmse_position_rad,
-                              "rmse_force_nm": rr.rmse_force_nm, "stop_detail": rr.stop_detail,
-                              "overruns": rr.overruns, "dropped": rr.dropped}
+                              "rmse_force_nm": rr.rmse_force_nm, "overruns": rr.overruns,
+                              "dropped": rr.dropped}
     else:
         writer.close(reason, summary)
     return reason, summary, len(log)
@@ -234,7 +242,7 @@ def capture(out: str | Path, *, mode: str, spec: BenchSpec, rate_hz: float = 200
                            progress=LiveProgress(label=f"capture {mode} on {spec.sample}",
                                                  duration_s=duration_s, rate_hz=rate_hz,
                                                  force_limit_nm=limit, enabled=progress))
-        reason, summary, n = _run(bench, ctrl, writer, spec, mode, limit)
+        reason, summary, n = _run(bench, ctrl, writer, spec, mode)
     finally:
         close = getattr(bench, "close", None)
         if close:
@@ -313,7 +321,7 @@ def replay(out: str | Path, demo_paths: list[str | Path], *, spec: BenchSpec,
                                                  duration_s=demos[0].duration_s,
                                                  rate_hz=rate_hz, force_limit_nm=limit,
                                                  enabled=progress))
-        reason, summary, n = _run(bench, ctrl, writer, spec, quantity, limit)
+        reason, summary, n = _run(bench, ctrl, writer, spec, quantity)
     finally:
         close = getattr(bench, "close", None)
         if close:

@@ -16,13 +16,14 @@ from pathlib import Path
 
 import numpy as np
 
+from firmware_protocol.params import ParamId
 from hil.drivers.amplifier import AmplifierDriver, Telemetry
 from hil.drivers.link_config import load_link, resolve_link_path
 from hil.errors import HilError, UsageError
 from hil.recording.buslog import BusLogger, LoggingBus
 from hil.recording.simbench import ContactSearch, ZeroResult, ZeroSettings
 from hil.runtime import records as R
-from hil.runtime.config import load_safety_config, load_scheduler_config
+from hil.runtime.config import load_scheduler_config
 from hil.runtime.run import BenchRun
 from hil.runtime.scheduler import Scheduler
 from hil.runtime.supervisor import Supervisor
@@ -69,6 +70,7 @@ class LinkBench:
         self.label = f"{Path(path).stem} ({self.link.name})" if self.link.name else Path(path).stem
         self.spec = spec
         self.offset_rad = 0.0
+        self.watchdog_ms: float | None = None
         self.sim = None
         self.bus_logger: BusLogger | None = None
         can_cfg = self.link.can
@@ -82,8 +84,10 @@ class LinkBench:
                                  samples_path=spec.samples_path)
             if spec.gap_rad is not None:
                 plant.rec[0]["gap_rad"] = spec.gap_rad
-            self.sim = InProcessAmplifier(plant, sample=spec.sample, rate_hz=rate_hz,
-                                          channel=can_cfg.channel)
+            from hil.sim.amp_config import load_amplifier_config
+
+            self.sim = InProcessAmplifier(plant, load_amplifier_config(), sample=spec.sample,
+                                          rate_hz=rate_hz, channel=can_cfg.channel)
             self.driver = self.sim.driver(rate_hz=rate_hz)
         else:
             if spec.gap_rad is not None:
@@ -101,14 +105,28 @@ class LinkBench:
             self.driver.transport.bus = LoggingBus(bus, self.bus_logger)
 
     def config(self) -> dict:
-        return {"link": self.link.model_dump(), "link_path": str(resolve_link_path(self.spec.link)),
-                "sample": {"name": self.spec.sample}}
+        cfg = {"link": self.link.model_dump(),
+               "link_path": str(resolve_link_path(self.spec.link)),
+               "sample": {"name": self.spec.sample},
+               "amplifier_watchdog_ms": self.spec.watchdog_ms}
+        if self.sim is not None:
+            cfg["amplifier"] = self.sim.config.model_dump()
+        return cfg
+
+    def connect(self) -> None:
+        """Identity check, then the amplifier's command watchdog if the job sets one."""
+        drv = self.driver
+        if drv.identity is None:
+            drv.connect()
+            if self.spec.watchdog_ms is not None:
+                got = drv.write_param(ParamId.WATCHDOG_TIMEOUT_US,
+                                      round(self.spec.watchdog_ms * 1e3))
+                self.watchdog_ms = got / 1e3
 
     def zero(self, settings: ZeroSettings, gains) -> ZeroResult:
         """Close slowly until contact, paced by the runtime's scheduler; torque off after."""
         drv = self.driver
-        if drv.identity is None:
-            drv.connect()
+        self.connect()
         tel = drv.enable()
         search = ContactSearch(settings, gains, self.rate_hz, tel.position_rad)
         loop = load_scheduler_config(self.spec.scheduler_path).scheduler
@@ -135,13 +153,12 @@ class LinkBench:
         self.offset_rad = search.result.offset_rad
         return search.result
 
-    def run(self, ctrl, writer, *, pace: bool = True, force_limit_nm: float = float("inf"),
-            quantity: str = "position"):
+    def run(self, ctrl, writer, *, safety, quantity: str = "position"):
         """One BenchRun; the recorder process closes ``writer`` with the run's summary.
 
         Returns (stop reason, the run's log, the RunResult).
         """
-        safety = load_safety_config(self.spec.safety_path)
+        self.connect()
         sup = Supervisor(safety, self.rate_hz)
         driver = ZeroedDriver(self.driver, self.offset_rad) if self.offset_rad else self.driver
         run = BenchRun(driver, ctrl, rate_hz=self.rate_hz, duration_s=None, supervisor=sup,

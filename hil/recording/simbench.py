@@ -23,6 +23,7 @@ from hil.control.config import GainsConfig
 from hil.control.method import OUT_DTYPE, Controller, ControlMode
 from hil.errors import SafetyTripError, UsageError
 from hil.experiments.trial import LOG_DTYPE
+from hil.runtime.supervisor import Supervisor
 from hil.sim.plant import MotorFile, SimulatedGripper
 from hil.sim.samples import Sample
 
@@ -144,12 +145,13 @@ class SimDirectBench:
                 return search.result
         raise search.failure()
 
-    def run(self, ctrl: Controller, writer, *, block_s: float = 0.05, pace: bool = False,
-            force_limit_nm: float = float("inf"), quantity: str = "position"
-            ) -> tuple[str, np.ndarray]:
-        """Step ``ctrl`` to the end of its command; returns (stop reason, log).
+    def run(self, ctrl: Controller, writer, *, supervisor: Supervisor, block_s: float = 0.05,
+            pace: bool = False, quantity: str = "position") -> tuple[str, np.ndarray, str]:
+        """Step ``ctrl`` to the end of its command; returns (stop reason, log, detail).
 
-        The log (LOG_DTYPE, the ticks that ran) is what the writer was given, block by block.
+        ``supervisor`` checks every tick, as in the bench runtime, before its torque is
+        applied: a trip ends the run (stop reason e.g. "force_limit", and the detail
+        line). The log (LOG_DTYPE, the ticks that ran) is what the writer was given.
         """
         g = self.gripper
         n = ctrl.n_ticks - ctrl.tick
@@ -158,12 +160,15 @@ class SimDirectBench:
         log2d = np.zeros((n, len(LOG_DTYPE.names)))    # all-float layout, as trial.py
         log = log2d.view(LOG_DTYPE).reshape(n)
         out_flat = ctrl.out.view(np.float64)            # aliases the output record
+        out0 = ctrl.out[0]
         rec = g.rec[0]
-        i_force = OUT_DTYPE.names.index("f_rfob_nm")
+        period = 1.0 / self.rate_hz
+        check = supervisor.check
+        supervisor.reset()
         t_wall0 = time.monotonic()
-        reason = STOP_COMPLETED
         start = 0
         rows = n
+        code = 0
         for k in range(n):
             row = log2d[k]
             # truth before the step: the state the measured position came from, in the
@@ -172,23 +177,26 @@ class SimDirectBench:
             row[n_out + 1] = rec["velocity_rad_s"]
             row[n_out + 2] = rec["contact_force_nm"]
             row[n_out + 3] = rec["tangent_nm_per_rad"]
-            tau = ctrl.step(g.measured_position_rad - self.offset_rad)
-            g.step_joint(tau)
+            x = g.measured_position_rad - self.offset_rad
+            tau = ctrl.step(x)
+            # the plant is the amplifier here: always enabled, every reply fresh
+            code = check(k * period, x, k, True, True, out0, tau)
+            if not code:
+                g.step_joint(tau)
             row[:n_out] = out_flat
             if k == 0:
                 # pace from the end of the first tick: it includes loading the compiled code
-                t_wall0 = time.monotonic() - 1.0 / self.rate_hz
-            over = abs(row[i_force]) > force_limit_nm
-            if k + 1 - start == block_n or k == n - 1 or over:
+                t_wall0 = time.monotonic() - period
+            if k + 1 - start == block_n or k == n - 1 or code:
                 writer.write_block(log[start:k + 1])
                 start = k + 1
                 if pace:
-                    ahead = (k + 1) / self.rate_hz - (time.monotonic() - t_wall0)
+                    ahead = (k + 1) * period - (time.monotonic() - t_wall0)
                     if ahead > 0:
                         time.sleep(ahead)
-            if over:
-                reason = (f"safety: RFOB force {row[i_force]:.3f} N m beyond the limit "
-                          f"{force_limit_nm:g} N m")
+            if code:
                 rows = k + 1
                 break
-        return reason, log[:rows]
+        if code:
+            return supervisor.trip.reason, log[:rows], supervisor.detail
+        return STOP_COMPLETED, log[:rows], ""
