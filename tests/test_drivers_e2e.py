@@ -180,6 +180,97 @@ def test_killed_host_process_leaves_the_amplifier_torque_free():
     assert "1 watchdog trips" in err and "torque free: True" in err
 
 
+STOPPED_HOST = textwrap.dedent("""
+    import sys, time
+    from hil.drivers.amplifier import AmplifierDriver, sigterm_as_interrupt
+    from hil.drivers.transports import SerialTransport
+    with sigterm_as_interrupt():
+        with AmplifierDriver(SerialTransport(1, url=sys.argv[1]), rate_hz=1000.0,
+                             telemetry_timeout_s=2.0, exchange_timeout_s=1.0) as drv:
+            drv.connect()
+            drv.enable()
+            drv.exchange(0.02)
+            print("running", flush=True)
+            while True:
+                drv.exchange(0.02)
+                time.sleep(0.0005)
+""")
+
+
+@pytest.mark.parametrize("sig", [signal.SIGINT, signal.SIGTERM])
+def test_interrupted_host_sends_disable(sig):
+    # a 10 s watchdog: if the amplifier is torque-free soon after, DISABLE did it
+    with SimAmp("--serve", "serial", "--watchdog-ms", "10000") as amp:
+        host = subprocess.Popen([sys.executable, "-c", STOPPED_HOST, amp.address], cwd=ROOT,
+                                stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+        try:
+            assert host.stdout.readline().strip() == "running"
+            host.send_signal(sig)
+            host.wait(timeout=10)
+        finally:
+            if host.poll() is None:
+                host.kill()
+            host.stdout.close()
+            err = host.stderr.read()
+            host.stderr.close()
+        assert "KeyboardInterrupt" in err  # it unwound through the with-blocks
+        with AmplifierDriver(amp.transport("serial"), rate_hz=1000.0) as drv:
+            drv.ping()
+            drv.service(0.25)
+            assert drv.state == DeviceState.DISABLED and drv.fault_code == FaultCode.NONE
+        rc, err = amp.stop()
+    assert "0 watchdog trips" in err and "torque free: True" in err
+
+
+def test_realtime_amplifier_runs_on_the_wall_clock():
+    with SimAmp("--serve", "serial", "--time-mode", "realtime", "--watchdog-ms", "5000") as amp:
+        with AmplifierDriver(amp.transport("serial"), rate_hz=1000.0, telemetry_timeout_s=2.0,
+                             exchange_timeout_s=1.0) as drv:
+            drv.connect()
+            drv.enable()
+            t0 = drv.exchange(0.0).device_time_s
+            t1 = drv.exchange(0.0).device_time_s
+            assert 0 <= t1 - t0 < 0.03  # sampled on arrival, not stepped by the command
+            for _ in range(30):  # a slow loop: one command every 10 ms
+                time.sleep(0.01)
+                drv.exchange(0.0)
+        rc, err = amp.stop()
+    # the plant stepped on the wall clock (>= 0.3 s of it), not once per command (32)
+    steps = int(err.split(" plant steps")[0].rsplit(" ", 1)[1])
+    assert steps >= 280
+
+
+def test_injected_faults_over_a_real_link_are_survived_and_counted():
+    inject = "drop=0.05,corrupt=0.05,duplicate=0.05,seed=3"
+    with SimAmp("--serve", "serial", "--watchdog-ms", "5000", "--inject", inject) as amp:
+        t = amp.transport("serial")
+        with AmplifierDriver(t, rate_hz=1000.0, telemetry_timeout_s=2.0,
+                             exchange_timeout_s=0.005, reply_timeout_s=0.05) as drv:
+            drv.connect()
+            drv.enable()
+            fresh = sum(drv.exchange(0.01).fresh for _ in range(600))
+            stats = drv.stats
+            assert stats.missing == 600 - fresh > 0  # dropped or corrupted replies
+            assert t.rx_rejected > 0 and t.rejected_reasons.get("crc", 0) > 0
+            assert stats.duplicates > 0
+        amp.stop()
+
+
+def test_injected_delay_shows_in_the_round_trip():
+    with SimAmp("--serve", "socketcand", "--watchdog-ms", "5000", "--inject", "delay_ms=3") as amp:
+        with AmplifierDriver(amp.transport("socketcand"), rate_hz=1000.0,
+                             telemetry_timeout_s=2.0, exchange_timeout_s=1.0) as drv:
+            drv.connect()
+            drv.enable()
+            rtt = []
+            for _ in range(20):
+                t0 = time.perf_counter()
+                assert drv.exchange(0.0).fresh
+                rtt.append(time.perf_counter() - t0)
+        amp.stop()
+    assert min(rtt) >= 3e-3  # every reply held 3 ms
+
+
 def test_sim_amp_stops_cleanly_on_sigterm_while_enabled():
     with SimAmp("--serve", "serial", "--watchdog-ms", "5000") as amp:
         with AmplifierDriver(amp.transport("serial"), rate_hz=1000.0, telemetry_timeout_s=2.0,

@@ -197,10 +197,14 @@ def test_realtime_mode_steps_on_the_clock_and_samples_at_arrival():
     assert amp.steps == 10
     tel = decode_telemetry(of_type(command(amp, 2, 0.01), M.TELEMETRY)[0])
     assert amp.steps == 10 and tel[4] == 10_000 and tel[3] == 2
-    # a 1 s stall is not caught up period by period: counted as an overrun
+    # after a 0.2 s stall of the simulator the plant catches up the periods it missed
+    clock.advance(0.2)
+    amp.poll()
+    assert amp.realtime_overruns == 0 and amp.steps == 210
+    # a 1 s stall is caught up for at most 0.5 s, the rest skipped and counted
     clock.advance(1.0)
     amp.poll()
-    assert amp.realtime_overruns == 1 and amp.steps == 10 + 50
+    assert amp.realtime_overruns == 1 and amp.steps == 210 + 500
 
 
 # -------------------------------------------------------------- watchdog

@@ -28,9 +28,10 @@ import atexit
 import contextlib
 import logging
 import math
+import signal
 import time
 import weakref
-from collections.abc import Callable
+from collections.abc import Callable, Iterator
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -620,6 +621,25 @@ class AmplifierDriver:
         if not getattr(self, "_closed", True):
             with contextlib.suppress(Exception):
                 self.close()
+
+
+@contextlib.contextmanager
+def sigterm_as_interrupt() -> Iterator[None]:
+    """Within the block, SIGTERM raises KeyboardInterrupt in the main thread.
+
+    The default SIGTERM action ends the process without running any cleanup; with
+    this, ``with AmplifierDriver(...)`` blocks unwind and send DISABLE, exactly as on
+    Ctrl-C. The previous handler is restored on exit. Main thread only.
+    """
+
+    def _raise(signum: int, frame: object) -> None:
+        raise KeyboardInterrupt(f"signal {signum}")
+
+    previous = signal.signal(signal.SIGTERM, _raise)
+    try:
+        yield
+    finally:
+        signal.signal(signal.SIGTERM, previous)
 
 
 def _pname(pid: int) -> str:

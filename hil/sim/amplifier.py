@@ -68,9 +68,10 @@ COUNTS_PER_REV = 6750
 GEAR_RATIO = 3.0
 JOINT_RAD_PER_COUNT = 2.0 * math.pi / (COUNTS_PER_REV * GEAR_RATIO)
 
-# Realtime mode: after a stall longer than this many periods the plant does not
-# try to catch up (a real amplifier would simply have run; the sim counts it).
-MAX_CATCH_UP_PERIODS = 50
+# Realtime mode: after the simulator itself was stalled, the plant catches up the
+# periods it missed (a real amplifier would have run them), but not more than this
+# much time; beyond it the steps are skipped and counted as an overrun.
+MAX_CATCH_UP_S = 0.5
 # Encoder-fault detection: count frozen while this much torque is applied ...
 ENCODER_FAULT_TORQUE_NM = 0.01
 # ... for this long (device time).
@@ -123,6 +124,7 @@ class SimulatedAmplifier:
         self.protocol_minor = protocol_minor
         self.period_s = cfg.period_s
         self.period_us = round(self.period_s * 1e6)
+        self._max_catch_up = max(1, round(MAX_CATCH_UP_S / self.period_s))
         # the parameter table, in wire units (PARAMS), initialised from the config
         self.params: dict[int, float] = {int(pid): spec.default for pid, spec in PARAMS.items()}
         self.params[ParamId.WATCHDOG_TIMEOUT_US] = round(cfg.effective_watchdog_s() * 1e6)
@@ -217,7 +219,7 @@ class SimulatedAmplifier:
             behind = 0
             while now >= self._next_step_wall:
                 behind += 1
-                if behind > MAX_CATCH_UP_PERIODS:
+                if behind > self._max_catch_up:
                     self.realtime_overruns += 1
                     self._next_step_wall = now + self.period_s
                     break
@@ -253,22 +255,23 @@ class SimulatedAmplifier:
         if not fresh:
             # a stale or repeated command is ignored, the previous torque held
             self.stale_command = True
-        elif self.state != DeviceState.ENABLED:
-            # ignored, no torque; reported once per stay in DISABLED / FAULT
-            self.stale_command = False
-            if not self._not_enabled_reported:
-                self._not_enabled_reported = True
-                self._warn(FaultCode.COMMAND_NOT_ENABLED, detail=int(self.state))
         else:
             self.stale_command = False
-            self.last_seq = seq
-            self._last_cmd_wall = now
-            if abs(torque_nm) > self.torque_limit_nm:
-                self._fault(FaultCode.TORQUE_LIMIT, round(torque_nm * 1e6))
+            if self.state != DeviceState.ENABLED:
+                # ignored, no torque, no step; reported once per stay in DISABLED / FAULT.
+                # The telemetry still goes out: its status tells the host why.
+                if not self._not_enabled_reported:
+                    self._not_enabled_reported = True
+                    self._warn(FaultCode.COMMAND_NOT_ENABLED, detail=int(self.state))
             else:
-                self.torque_cmd_nm = torque_nm
-            if self.time_mode == "lockstep":
-                self._step()
+                self.last_seq = seq
+                self._last_cmd_wall = now
+                if abs(torque_nm) > self.torque_limit_nm:
+                    self._fault(FaultCode.TORQUE_LIMIT, round(torque_nm * 1e6))
+                else:
+                    self.torque_cmd_nm = torque_nm
+                if self.time_mode == "lockstep":
+                    self._step()
             self._fresh_since_telemetry += 1
             div = self.telemetry_divider
             if div and self._fresh_since_telemetry >= div:

@@ -187,9 +187,11 @@ class AmpServer:
         """One non-blocking pass: deliver input, run time-driven work, send output."""
         amp = self.amp
         now = amp.clock()
+        # time-driven work first: in real time the plant is brought up to now before
+        # a command arriving now is sampled; a command later than the watchdog is late
+        amp.poll(now)
         for t, payload in self.port.read_frames(max_frames):
             amp.handle(t, payload, now)
-        amp.poll(now)
         out = amp.outbox
         if out:
             write = self.port.write_frame

@@ -1,0 +1,134 @@
+"""Round-trip latency and sustained lockstep cycle rate of every link.
+
+For each transport the host runs the paper's position controller (eq. 19) in a
+lockstep closed loop against the simulated amplifier: per cycle one controller
+tick, one COMMAND, one plant step in the amplifier, one TELEMETRY back. Reported:
+
+* round trip: ``driver.exchange()`` wall time (send + amplifier + receive), p50/p99/max;
+* cycle rate: closed-loop cycles per second including controller and plant.
+
+Targets (issue 5): in-process virtual >= 20 000 cycles/s; cross-process >= 5 000.
+
+    .venv/bin/python bench/bench_links.py                 # all links, 20 000 cycles each
+    .venv/bin/python bench/bench_links.py --cycles 5000 --links virtual,serial
+
+The garbage collector is frozen and disabled during each measured loop, as the
+runtime does in its hot path. Figures on a shared 2-core VM are noisy; the tails
+include the hypervisor's 10-70 ms stalls when one hits.
+"""
+
+from __future__ import annotations
+
+import argparse
+import gc
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+
+ROOT = Path(__file__).resolve().parent.parent
+sys.path.insert(0, str(ROOT))
+
+from hil.control.commands import paper_position_command  # noqa: E402
+from hil.control.config import load_gains  # noqa: E402
+from hil.control.method import Controller, ControlMode  # noqa: E402
+from hil.drivers.amplifier import AmplifierDriver  # noqa: E402
+from hil.drivers.transports import CanTransport, SerialTransport  # noqa: E402
+from hil.sim.amp_config import AmplifierConfig  # noqa: E402
+from hil.sim.inprocess import InProcessAmplifier  # noqa: E402
+
+RATE_HZ = 1000.0
+LINKS = ("virtual", "slcan", "socketcand", "serial")
+TARGET = {"virtual": 20_000, "slcan": 5_000, "socketcand": 5_000, "serial": 5_000}
+
+
+def closed_loop(drv: AmplifierDriver, cycles: int) -> tuple[np.ndarray, float]:
+    """Run ``cycles`` lockstep control cycles; (round-trip ns per cycle, total s)."""
+    cmd = paper_position_command(RATE_HZ, cycles / RATE_HZ + 1.0)
+    ctrl = Controller(load_gains(), RATE_HZ, ControlMode.POSITION, position_cmd_rad=cmd)
+    drv.connect()
+    drv.enable()
+    rtt = np.zeros(cycles, dtype=np.int64)
+    clock = time.perf_counter_ns
+    step = ctrl.step
+    exchange = drv.exchange
+    gc.collect()
+    gc.freeze()
+    gc.disable()
+    try:
+        t_start = clock()
+        for k in range(cycles):
+            tau = step(drv.telemetry.position_rad)
+            t0 = clock()
+            exchange(tau)
+            rtt[k] = clock() - t0
+        total_s = (clock() - t_start) * 1e-9
+    finally:
+        gc.enable()
+        gc.unfreeze()
+    drv.disable()
+    if drv.stats.missing or drv.stats.late:
+        print(f"  note: {drv.stats.missing} missing, {drv.stats.late} late", file=sys.stderr)
+    return rtt, total_s
+
+
+def run_virtual(cycles: int) -> tuple[np.ndarray, float]:
+    cfg = AmplifierConfig(rate_hz=RATE_HZ, watchdog_timeout_s=5.0)
+    with InProcessAmplifier(config=cfg) as sim, sim.driver() as drv:
+        return closed_loop(drv, cycles)
+
+
+def run_process(serve: str, cycles: int) -> tuple[np.ndarray, float]:
+    proc = subprocess.Popen(
+        [sys.executable, "-m", "tools.main", "sim-amp", "--serve", serve,
+         "--watchdog-ms", "5000", "--rate-hz", str(RATE_HZ)],
+        cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.DEVNULL, text=True)
+    try:
+        addr = proc.stdout.readline().strip()
+        if serve == "slcan":
+            t = CanTransport(1, interface="slcan", channel=addr, bitrate=1_000_000,
+                             options={"sleep_after_open": 0.0})
+        elif serve == "socketcand":
+            host, port = addr.split(":")
+            t = CanTransport(1, interface="socketcand", channel="can0",
+                             options={"host": host, "port": int(port), "tcp_tune": True})
+        else:
+            t = SerialTransport(1, url=addr)
+        # lockstep runs faster than the nominal period: judge the link on a generous timeout
+        with AmplifierDriver(t, rate_hz=RATE_HZ, telemetry_timeout_s=2.0,
+                             exchange_timeout_s=1.0) as drv:
+            return closed_loop(drv, cycles)
+    finally:
+        proc.send_signal(signal.SIGTERM)
+        proc.wait(timeout=10)
+        proc.stdout.close()
+
+
+def main() -> int:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--cycles", type=int, default=20_000)
+    ap.add_argument("--links", default=",".join(LINKS))
+    args = ap.parse_args()
+    links = [x.strip() for x in args.links.split(",") if x.strip()]
+    print(f"{'link':<12} {'p50 us':>8} {'p99 us':>8} {'max us':>9} {'cycles/s':>9} "
+          f"{'target':>7}  (lockstep, position controller + plant, {args.cycles} cycles, "
+          f"{os.cpu_count()} CPUs)")
+    for link in links:
+        if link == "virtual":
+            rtt, total = run_virtual(args.cycles)
+        else:
+            rtt, total = run_process(link, args.cycles)
+        us = rtt / 1e3
+        rate = args.cycles / total
+        ok = "ok" if rate >= TARGET[link] else "MISS"
+        print(f"{link:<12} {np.percentile(us, 50):8.1f} {np.percentile(us, 99):8.1f} "
+              f"{us.max():9.1f} {rate:9.0f} {TARGET[link]:>7}  {ok}", flush=True)
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
