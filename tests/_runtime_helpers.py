@@ -51,8 +51,20 @@ def adaptive_controller(rate: float = RATE) -> Controller:
     return Controller(gains(), rate, ControlMode.ADAPTIVE, demo_a=a, demo_b=b)
 
 
+_warm: set = set()
+
+
 def in_process_amp(sample: str = "sponges", rate: float = RATE, **kw) -> InProcessAmplifier:
-    cfg = AmplifierConfig(rate_hz=rate, torque_limit_nm=AMP_TORQUE_LIMIT_NM)
+    if (sample, rate) not in _warm:
+        # Load the compiled plant step now: loading it inside the first exchange takes
+        # longer than the amplifier's 5 ms watchdog (hil sim-amp does the same at start).
+        make_gripper(sample, rate).step(0.0)
+        _warm.add((sample, rate))
+    # The watchdog runs on the wall clock even in lockstep; a CPU-bound test process on a
+    # busy 2-core VM is preempted for 5-15 ms now and then, so it is widened here (what
+    # these tests check is the runtime, not the amplifier's watchdog).
+    cfg = AmplifierConfig(rate_hz=rate, torque_limit_nm=AMP_TORQUE_LIMIT_NM,
+                          watchdog_timeout_s=1.0)
     return InProcessAmplifier(config=cfg, sample=sample, **kw)
 
 

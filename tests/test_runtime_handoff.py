@@ -158,11 +158,11 @@ def test_killed_recorder_is_reported_and_the_loop_side_survives(tmp_path):
     with ShmRing.create(DT, 16) as ring:
         rec = RecorderProcess(ring, RawRecordWriter(tmp_path / "r.raw")).start()
         rec._proc.kill()
-        rec._proc.join(10)
+        rec._proc.wait(10)
         for i in range(100):
             ring.push(_rec(i))
         report = rec.close("completed", {})
-    assert report.error is not None and "exited with code -9" in report.error
+    assert report.error is not None and "exited with code -9 before closing" in report.error
     assert report.dropped == 84
 
 

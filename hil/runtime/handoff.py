@@ -93,12 +93,21 @@ class ShmRing:
         return cls(shm, dt, capacity, owner=True)
 
     @classmethod
-    def attach(cls, spec: RingSpec) -> ShmRing:
-        """Open a ring created by another process."""
+    def attach(cls, spec: RingSpec, *, track: bool = True) -> ShmRing:
+        """Open a ring created by another process.
+
+        ``track=False`` in a process that is not a multiprocessing child: Python 3.11
+        registers every attached segment with that process's own resource tracker,
+        which would unlink the creator's ring when this process exits.
+        """
         try:
             shm = shared_memory.SharedMemory(name=spec.name, create=False)
         except FileNotFoundError:
             raise UsageError(f"no hand-off ring named {spec.name!r} (already unlinked?)") from None
+        if not track:
+            from multiprocessing import resource_tracker
+
+            resource_tracker.unregister(shm._name, "shared_memory")  # type: ignore[attr-defined]
         hdr = np.ndarray((_HDR_WORDS,), dtype="<u8", buffer=shm.buf)
         ok = (int(hdr[MAGIC]) == _MAGIC and int(hdr[CAPACITY]) == spec.capacity
               and int(hdr[ITEMSIZE]) == np.dtype(spec.dtype).itemsize)

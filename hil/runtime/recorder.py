@@ -1,7 +1,8 @@
 """The recorder process: drains the hand-off ring and feeds a writer, outside the loop.
 
-:class:`RecorderProcess` starts a separate process (``spawn``: nothing of the loop's
-state, scheduling class or memory locks is inherited) that attaches to a
+:class:`RecorderProcess` starts a separate process (a fresh interpreter: nothing of the
+loop's state, scheduling class or memory locks is inherited, and the caller's
+``__main__`` is never re-run) that attaches to a
 :class:`~hil.runtime.handoff.ShmRing`, copies out whatever the loop has pushed every
 ``poll_s`` and calls ``writer.write_block(records)``. On :meth:`RecorderProcess.close`
 it drains the ring to the last record, then calls ``writer.close(stop_reason, summary)``,
@@ -18,9 +19,13 @@ that a bad path fails before the run): :class:`hil.recording.RunWriter` for MCAP
 from __future__ import annotations
 
 import json
-import multiprocessing as mp
 import os
+import pickle
+import select
 import signal
+import struct
+import subprocess
+import sys
 import time
 import traceback
 from dataclasses import dataclass
@@ -30,7 +35,7 @@ from typing import Any, Protocol
 import numpy as np
 
 from hil.errors import RecordingError, UsageError
-from hil.runtime.handoff import RingSpec, ShmRing
+from hil.runtime.handoff import ShmRing
 
 STOP_PARENT_DIED = "control process died"
 
@@ -51,25 +56,84 @@ class RecorderReport:
     exitcode: int | None
 
 
-def _recorder_main(spec: RingSpec, writer: Any, conn: Any, poll_s: float,
-                   max_block: int, cpus: tuple[int, ...] | None) -> None:
+class _Channel:
+    """Length-prefixed pickles over a pair of pipe file descriptors (parent <-> recorder)."""
+
+    def __init__(self, rfd: int, wfd: int) -> None:
+        self.rfd = rfd
+        self.wfd = wfd
+        self._buf = bytearray()
+
+    def send(self, obj: Any) -> None:
+        data = pickle.dumps(obj, protocol=pickle.HIGHEST_PROTOCOL)
+        view = memoryview(struct.pack("<I", len(data)) + data)
+        while view:
+            n = os.write(self.wfd, view)
+            view = view[n:]
+
+    def _complete(self) -> bool:
+        return len(self._buf) >= 4 and len(self._buf) >= 4 + struct.unpack_from(
+            "<I", self._buf)[0]
+
+    def poll(self, timeout_s: float) -> bool:
+        """True once a whole message is waiting; raises EOFError if the other end closed."""
+        deadline = time.monotonic() + timeout_s
+        while not self._complete():
+            left = deadline - time.monotonic()
+            if not select.select([self.rfd], [], [], max(left, 0.0))[0]:
+                return False
+            chunk = os.read(self.rfd, 1 << 16)
+            if not chunk:
+                raise EOFError("the other end of the recorder pipe closed")
+            self._buf += chunk
+        return True
+
+    def recv(self, timeout_s: float | None = None) -> Any:
+        while not self.poll(3600.0 if timeout_s is None else timeout_s):
+            if timeout_s is not None:
+                raise TimeoutError
+        n = struct.unpack_from("<I", self._buf)[0]
+        obj = pickle.loads(bytes(self._buf[4:4 + n]))
+        del self._buf[:4 + n]
+        return obj
+
+
+def _drain(ring: ShmRing, writer: Any, max_block: int) -> int:
+    n = 0
+    while len(block := ring.read_block(max_block)):
+        writer.write_block(block)
+        n += len(block)
+    return n
+
+
+def _child_main() -> None:
+    """Entry of the recorder process (``python -c``; see RecorderProcess.start)."""
     # Ctrl-C goes to the whole process group; the loop process decides when to stop and
     # this process must stay alive to drain the ring.
     signal.signal(signal.SIGINT, signal.SIG_IGN)
-    if cpus:
-        try:
-            os.sched_setaffinity(0, set(cpus))
-        except OSError:
-            pass  # affinity is a preference here, not a requirement
-    parent = os.getppid()
+    # Messages go on the original stdout; anything a writer prints goes to stderr.
+    chan = _Channel(0, os.dup(1))
+    os.dup2(2, 1)
     written = 0
     ring = None
+    writer: Any = None
     try:
-        ring = ShmRing.attach(spec)
+        _, sys_path, spec, writer_bytes, poll_s, max_block, cpus = chan.recv(60.0)
+        for entry in reversed(sys_path):  # the loop process's import path (tests, scripts)
+            if entry not in sys.path:
+                sys.path.insert(0, entry)
+        if cpus:
+            try:
+                os.sched_setaffinity(0, set(cpus))
+            except OSError:
+                pass  # affinity is a preference here, not a requirement
+        writer = pickle.loads(writer_bytes)
+        ring = ShmRing.attach(spec, track=False)
         opener = getattr(writer, "open", None)
         if callable(opener):
             opener()
-        conn.send(("ready", None))
+        chan.send(("ready",))
+        parent = os.getppid()
         while True:
             block = ring.read_block(max_block)
             if len(block):
@@ -77,41 +141,42 @@ def _recorder_main(spec: RingSpec, writer: Any, conn: Any, poll_s: float,
                 written += len(block)
                 continue
             try:
-                msg = conn.recv() if conn.poll(poll_s) else None
+                msg = chan.recv() if chan.poll(poll_s) else None
             except EOFError:  # the control process is gone (its end of the pipe closed)
                 msg = ("died",)
-            if msg is not None and msg[0] == "close":
-                _, reason, summary = msg
-                while len(block := ring.read_block(max_block)):
-                    writer.write_block(block)
-                    written += len(block)
-                summary = dict(summary or {})
+            if msg is None and os.getppid() != parent:
+                msg = ("died",)
+            if msg is None:
+                continue
+            written += _drain(ring, writer, max_block)
+            if msg[0] == "close":
+                summary = dict(msg[2] or {})
                 summary.setdefault("records_written", written)
                 summary.setdefault("dropped", ring.dropped)
-                writer.close(reason, summary)
-                conn.send(("done", written))
-                return
-            if (msg is not None and msg[0] == "died") or os.getppid() != parent:
-                while len(block := ring.read_block(max_block)):
-                    writer.write_block(block)
-                    written += len(block)
+                writer.close(msg[1], summary)
+                chan.send(("done", written))
+            else:
                 writer.close(STOP_PARENT_DIED, {"records_written": written,
                                                 "dropped": ring.dropped})
-                return
+            return
     except BaseException as exc:  # report to the loop process, then leave
         text = f"{type(exc).__name__}: {exc}\n{traceback.format_exc()}"
         try:
-            conn.send(("error", text, written))
+            chan.send(("error", text, written))
         except OSError:
             pass
-        try:
-            writer.close(f"recorder error: {type(exc).__name__}: {exc}", {"records_written":
-                                                                         written})
-        except Exception:
-            pass
+        if writer is not None:
+            try:
+                writer.close(f"recorder error: {type(exc).__name__}: {exc}",
+                             {"records_written": written})
+            except Exception:
+                pass
     finally:
         if ring is not None:
             ring.close()
+
+
+_CHILD_CMD = "from hil.runtime.recorder import _child_main; _child_main()"
 
 
 class RecorderProcess:
@@ -139,41 +204,47 @@ class RecorderProcess:
         self.poll_s = float(poll_s)
         self.max_block = int(max_block_records or max(1, ring.capacity // 2))
         self.cpus = tuple(cpus) if cpus else None
-        self._ctx = mp.get_context("spawn")
-        self._conn = None
-        self._proc = None
+        self._chan: _Channel | None = None
+        self._proc: subprocess.Popen[bytes] | None = None
         self._report: RecorderReport | None = None
-        self._error: str | None = None
 
     def start(self, timeout_s: float = 60.0) -> RecorderProcess:
         """Start the process and wait until the writer is open (errors surface here)."""
         if self._proc is not None:
             raise UsageError("recorder process already started")
-        parent_conn, child_conn = self._ctx.Pipe(duplex=True)
-        self._conn = parent_conn
-        self._proc = self._ctx.Process(
-            target=_recorder_main, name="hil-recorder", daemon=True,
-            args=(self.ring.spec, self.writer, child_conn, self.poll_s, self.max_block,
-                  self.cpus))
-        self._proc.start()
-        child_conn.close()
-        if not parent_conn.poll(timeout_s):
-            self._kill()
-            raise RecordingError(f"recorder process did not start within {timeout_s:g} s")
         try:
-            msg = parent_conn.recv()
-        except EOFError:
-            self._proc.join(5.0)
-            raise RecordingError(f"recorder process died at start (exit code "
-                                 f"{self._proc.exitcode})") from None
+            writer_bytes = pickle.dumps(self.writer, protocol=pickle.HIGHEST_PROTOCOL)
+        except RecordingError:
+            raise
+        except Exception as exc:
+            raise RecordingError(f"the recorder's writer cannot be sent to its process: "
+                                 f"{type(exc).__name__}: {exc}") from None
+        # A fresh interpreter (not multiprocessing's spawn): it never re-runs the caller's
+        # __main__, so a script without a main guard cannot open the bus a second time.
+        self._proc = subprocess.Popen([sys.executable, "-c", _CHILD_CMD],
+                                      stdin=subprocess.PIPE, stdout=subprocess.PIPE,
+                                      close_fds=True)
+        self._chan = _Channel(self._proc.stdout.fileno(), self._proc.stdin.fileno())
+        try:
+            self._chan.send(("init", list(sys.path), self.ring.spec, writer_bytes, self.poll_s,
+                             self.max_block, self.cpus))
+            msg = self._chan.recv(timeout_s)
+        except TimeoutError:
+            self._kill()
+            raise RecordingError(f"recorder process did not start within {timeout_s:g} s") \
+                from None
+        except (EOFError, OSError):
+            code = self._proc.wait(5.0)
+            raise RecordingError(f"recorder process died at start (exit code {code})") \
+                from None
         if msg[0] == "error":
-            self._proc.join(5.0)
+            self._proc.wait(5.0)
             raise RecordingError("recorder could not start: " + msg[1].splitlines()[0])
         return self
 
     @property
     def alive(self) -> bool:
-        return self._proc is not None and self._proc.is_alive()
+        return self._proc is not None and self._proc.poll() is None
 
     @property
     def pid(self) -> int | None:
@@ -191,50 +262,39 @@ class RecorderProcess:
         self.ring.close_producer()
         written = 0
         error: str | None = None
-        proc, conn = self._proc, self._conn
-        if proc is None or conn is None:
+        proc, chan = self._proc, self._chan
+        if proc is None or chan is None:
             error = "recorder process was never started"
         else:
             try:
-                conn.send(("close", str(stop_reason), _plain(summary or {})))
-            except (OSError, BrokenPipeError):
-                pass  # the process is gone; the error message below says so
-            deadline = time.monotonic() + timeout_s
-            while True:
-                left = deadline - time.monotonic()
-                try:
-                    if left <= 0 or not conn.poll(min(left, 0.5)):
-                        if not proc.is_alive() or left <= 0:
-                            error = (f"recorder process exited with code {proc.exitcode} "
-                                     "before closing the recording" if not proc.is_alive()
-                                     else f"recorder did not finish within {timeout_s:g} s")
-                            break
-                        continue
-                    msg = conn.recv()
-                except (EOFError, OSError):
-                    proc.join(1.0)
-                    error = (f"recorder process exited with code {proc.exitcode} before "
-                             "closing the recording")
-                    break
+                chan.send(("close", str(stop_reason), _plain(summary or {})))
+                msg = chan.recv(timeout_s)
                 if msg[0] == "done":
                     written = int(msg[1])
-                    break
-                if msg[0] == "error":
+                else:
                     error = msg[1].splitlines()[0]
                     written = int(msg[2])
-                    break
-            proc.join(timeout_s if error is None else 2.0)
-            if proc.is_alive():
+            except TimeoutError:
+                error = f"recorder did not finish within {timeout_s:g} s"
+            except (EOFError, OSError):
+                proc.poll()
+                error = (f"recorder process exited with code {proc.wait(5.0)} before closing "
+                         "the recording")
+            try:
+                proc.wait(timeout_s if error is None else 2.0)
+            except subprocess.TimeoutExpired:
                 self._kill()
-            conn.close()
+            for fh in (proc.stdin, proc.stdout):
+                if fh is not None:
+                    fh.close()
         self._report = RecorderReport(written, self.ring.dropped, error,
-                                      None if proc is None else proc.exitcode)
+                                      None if proc is None else proc.returncode)
         return self._report
 
     def _kill(self) -> None:
-        if self._proc is not None and self._proc.is_alive():
+        if self._proc is not None and self._proc.poll() is None:
             self._proc.kill()  # this process's own child, by its handle
-            self._proc.join(5.0)
+            self._proc.wait(5.0)
 
     def __enter__(self) -> RecorderProcess:
         if self._proc is None:

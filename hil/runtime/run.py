@@ -301,8 +301,10 @@ class BenchRun:
         detail = ""
         bug: BaseException | None = None
         sres: ScheduleResult | None = None
-        log = np.zeros(n, R.RECORD_DTYPE) if self.keep_log else np.zeros(1, R.RECORD_DTYPE)
+        log = np.ones(n, R.RECORD_DTYPE) if self.keep_log else np.ones(1, R.RECORD_DTYPE)
         log_f, log_i = R.block_views(log)
+        log_f[:] = 0.0  # ones then zeros: every page touched before the loop
+        log_i[:] = 0
         # running sums: squared position error, squared force error, ticks, ticks not fresh
         sq = np.zeros(4)
         try:
@@ -320,6 +322,7 @@ class BenchRun:
                     drv.connect()
                 tick = self._make_tick(sched, ring, log_f, log_i, sq)
                 self._warm_up()
+                sched.prepare(n)
                 session = RealtimeSession(rt_cfg, duration_s=n / self.rate_hz)
                 rt_report = session.__enter__()
                 try:

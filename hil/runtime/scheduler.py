@@ -101,6 +101,8 @@ class Scheduler:
         self._lap_ns = 0
         self._stop_requested = False
         self._stage_ns = np.zeros((len(self.stages) + 1, 1), dtype=np.int64)
+        self._lateness = np.zeros(1, dtype=np.int64)
+        self._prepared = 0
 
     # -- inside a tick -------------------------------------------------------------------
     def lap(self, stage: int) -> None:
@@ -114,15 +116,34 @@ class Scheduler:
         self._stop_requested = True
 
     # -- the loop ------------------------------------------------------------------------
+    def prepare(self, n_slots: int) -> None:
+        """Allocate (and touch) the per-tick arrays for a run of ``n_slots`` now.
+
+        Call it before the amplifier is enabled: for a long run this is tens of MB, and
+        its watchdog would otherwise see the allocation as a silent host. ``run`` calls
+        it itself if it was not called for this size.
+        """
+        n_slots = int(n_slots)
+        if n_slots < 1:
+            raise UsageError(f"n_slots must be >= 1, got {n_slots}")
+        # np.ones then zero: writes every page now, so the loop takes no page faults
+        self._lateness = np.ones(n_slots, dtype=np.int64)
+        self._lateness[:] = 0
+        self._stage_ns = np.ones((len(self.stages) + 1, n_slots), dtype=np.int64)
+        self._stage_ns[:] = 0
+        self._prepared = n_slots
+
     def run(self, tick: Callable[[int], bool], n_slots: int) -> ScheduleResult:
         """Run ``tick`` for up to ``n_slots`` deadlines; returns (and keeps) the result."""
         n_slots = int(n_slots)
         if n_slots < 1:
             raise UsageError(f"n_slots must be >= 1, got {n_slots}")
+        if self._prepared != n_slots:
+            self.prepare(n_slots)
+        self._prepared = 0  # one run per preparation
         n_stages = len(self.stages)
-        lateness = np.zeros(n_slots, dtype=np.int64)
-        stage_ns = np.zeros((n_stages + 1, n_slots), dtype=np.int64)
-        self._stage_ns = stage_ns
+        lateness = self._lateness
+        stage_ns = self._stage_ns
         self._stop_requested = False
         self.result = None
 
