@@ -345,3 +345,38 @@ def test_no_amplifier_on_the_link_is_a_start_up_error(tmp_path):
     assert drv.closed and run.result is None
     records, stop = read_raw_records(path)
     assert len(records) == 0 and stop["stop_reason"].startswith("not started: LinkTimeoutError")
+
+
+@pytest.mark.timeout(120)
+def test_the_loop_allocates_nothing_that_lives_on():
+    # Once warm, a tick (controller, supervisor, driver, in-process amplifier, hand-off)
+    # leaves no Python objects behind: traced memory flat, gc generation-0 count unchanged.
+    import gc
+    import tracemalloc
+
+    ctrl = position_controller()
+    marks = {}
+
+    def mark():
+        marks[len(marks)] = (tracemalloc.get_traced_memory()[0], gc.get_count()[0])
+
+    step = ctrl.step
+    n = {"k": 0}
+
+    def stepped(x):
+        if n["k"] in (1000, 3900):
+            mark()
+        n["k"] += 1
+        return step(x)
+
+    ctrl.step = stepped
+    tracemalloc.start()
+    try:
+        with in_process_amp("sponges") as sim:
+            res, _ = _run(ctrl, sim, 2.0)
+    finally:
+        tracemalloc.stop()
+    assert res.stop_reason == "completed"
+    (mem0, gen0_a), (mem1, gen0_b) = marks[0], marks[1]
+    assert mem1 - mem0 < 4096  # 2900 ticks: well under 2 bytes a tick
+    assert gen0_b == gen0_a
