@@ -20,6 +20,7 @@ from hil.control.method import Controller, ControlMode
 from hil.experiments.trial import run_direct
 from hil.recording import read_recording
 from hil.recording.analysis import rmse_summary
+from hil.runtime.config import load_safety_config
 from hil.sim.plant import SimulatedGripper, load_plant_config
 from hil.sim.samples import load_samples
 from tools.main import main
@@ -94,6 +95,9 @@ def test_files_are_self_describing_and_open_with_the_mcap_reader(runs):
     assert meta["gains"]["position"]["k_pos_per_s2"] == load_gains().position.k_pos_per_s2
     assert meta["filters_hz"]["feedback_lowpass"] == load_gains().feedback.lowpass_hz
     assert meta["config"]["sample"]["name"] == C
+    assert meta["config"]["safety"]["limits"]["force_limit_nm"] == \
+        load_safety_config().limits.force_limit_nm
+    assert meta["config"]["plant"]["contact_gap_rad"] == load_plant_config().plant.contact_gap_rad
     units = {c["name"]: c["unit"] for c in meta["channels"]}
     assert units["x_fb_rad"] == "rad" and units["est_k"] == "N m/rad"
     assert units["true_force_nm"] == "N m" and units["ref_position_rad"] == "rad"
@@ -115,3 +119,41 @@ def test_report_prints_summary_and_writes_figures(runs, capsys, tmp_path):
     # figures are not overwritten without --force
     assert hil("report", runs / "mrs.mcap", "--figures", tmp_path) == 2
     assert "mrs-response.png already exists; pass --force" in capsys.readouterr().err
+
+
+@pytest.mark.slow
+@pytest.mark.timeout(180)
+def test_force_demonstrations_end_to_end(tmp_path, capsys):
+    from hil.control.commands import paper_force_command
+
+    d = tmp_path
+    common = ["--rate-hz", RATE, "--duration-s", 10]
+    assert hil("capture", "force", "--sample", "balloons", "--seed", 1, *common,
+               "-o", d / "a.mcap") == 0
+    assert hil("capture", "force", "--sample", "hard_springs", "--seed", 2, *common,
+               "-o", d / "b.mcap") == 0
+    assert hil("replay", d / "a.mcap", "--sample", "vinyl_balls", "--seed", 3,
+               "-o", d / "mrs.mcap") == 0
+    assert hil("replay", d / "a.mcap", d / "b.mcap", "--sample", "vinyl_balls", "--seed", 3,
+               "-o", d / "adaptive.mcap") == 0
+    cmd = paper_force_command(RATE, 10.0)
+    gains = load_gains()
+
+    def direct(sample, seed, mode, **kw):
+        grip = SimulatedGripper(load_plant_config(), load_samples()[sample], 1.0 / RATE, seed)
+        return run_direct(Controller(gains, RATE, mode, **kw), grip, reference_force_nm=cmd)
+
+    ta = direct("balloons", 1, ControlMode.FORCE, force_cmd_nm=cmd)
+    tb = direct("hard_springs", 2, ControlMode.FORCE, force_cmd_nm=cmd)
+    tp = direct("vinyl_balls", 3, ControlMode.ADAPTIVE, demo_a=ta.demonstration("force"),
+                demo_b=tb.demonstration("force"))
+    ad = read_recording(d / "adaptive.mcap")
+    assert ad.summary["quantity"] == "force" and ad.summary["unit"] == "N m"
+    assert ad.summary["rmse_measured"] == rmse_summary(ad.samples, "force")["rmse_measured"] \
+        == tp.rmse_force_measured_nm
+    assert ad.summary["rmse_true"] == tp.rmse_force_true_nm
+    mrs = read_recording(d / "mrs.mcap").summary["rmse_measured"]
+    assert ad.summary["rmse_measured"] < 0.25 * mrs
+    capsys.readouterr()
+    assert hil("report", d / "adaptive.mcap", "--no-figures") == 0
+    assert "RMSE force vs the original command" in capsys.readouterr().out

@@ -140,6 +140,7 @@ def _metadata(spec: BenchSpec, gains: GainsConfig, rate_hz: float, mode: str, be
             "feedback_lowpass": gains.feedback.lowpass_hz,
         },
         "config": {"gains": gains.model_dump(), **config,
+                   "safety": load_safety_config(spec.safety_path).model_dump(mode="json"),
                    "paths": {"gains": str(spec.gains_path), "samples": str(spec.samples_path),
                              "motor": str(spec.motor_path)}},
         **extra,

@@ -108,7 +108,9 @@ class LinkBench:
         cfg = {"link": self.link.model_dump(),
                "link_path": str(resolve_link_path(self.spec.link)),
                "sample": {"name": self.spec.sample},
-               "amplifier_watchdog_ms": self.spec.watchdog_ms}
+               "amplifier_watchdog_ms": self.spec.watchdog_ms,
+               "scheduler": load_scheduler_config(self.spec.scheduler_path).model_dump(
+                   mode="json")}
         if self.sim is not None:
             cfg["amplifier"] = self.sim.config.model_dump()
         return cfg
