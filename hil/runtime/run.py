@@ -31,6 +31,8 @@ from __future__ import annotations
 import copy
 import math
 import os
+import signal
+import threading
 from collections.abc import Callable
 from dataclasses import asdict, dataclass, field
 from typing import Any
@@ -257,6 +259,7 @@ class BenchRun:
         self.result: RunResult | None = None
         self._stopped = False
         self._enabling = False  # set once ENABLE may have reached the amplifier
+        self._terminated = False
 
     def _reference(self, given: np.ndarray | None, mode: ControlMode, col: int) -> np.ndarray:
         c = self.controller
@@ -328,11 +331,14 @@ class BenchRun:
                 try:
                     self._enabling = True
                     drv.enable()
+                    old_term = self._catch_sigterm(sched)
                     try:
                         sres = sched.run(tick, n)
                     finally:
                         sres = sched.result
                         self._zero_and_disable()
+                        if old_term is not None:
+                            signal.signal(signal.SIGTERM, old_term)
                 finally:
                     session.__exit__(None, None, None)
         except BaseException as exc:
@@ -345,13 +351,15 @@ class BenchRun:
                 bug = exc
         if trip is Trip.NONE and sup.trip is not Trip.NONE:
             trip, detail = sup.trip, sup.detail
+        elif trip is Trip.NONE and self._terminated:
+            trip, detail = Trip.INTERRUPTED, "SIGTERM"
         elif trip is Trip.NONE and sres is not None and sres.stop_reason == STOP_OVERRUN:
             st = sres.stats
             trip = Trip.OVERRUN
             detail = (f"{st.max_consecutive_overruns} consecutive late ticks (limit "
                       f"{st.max_consecutive_allowed} = max_consecutive_late_s "
                       f"{loop_cfg.max_consecutive_late_s:g} s)")
-        elif trip is not Trip.NONE and not detail.startswith(trip.reason):
+        if trip is not Trip.NONE and not detail.startswith(trip.reason):
             t_stop = (sres.stats.n_ticks if sres else 0) / self.rate_hz
             detail = f"{trip.reason} at t = {t_stop:.4f} s: {detail}"
         result = self._result(trip, detail, sres, rt_report, ring, log, sq)
@@ -445,6 +453,18 @@ class BenchRun:
             return code == 0
 
         return tick
+
+    def _catch_sigterm(self, sched: Scheduler) -> Any:
+        """While the loop runs, SIGTERM ends it through the normal exit (zero torque,
+        DISABLE, recording closed) instead of killing the process with torque applied."""
+        if threading.current_thread() is not threading.main_thread():
+            return None
+
+        def on_term(signum: int, frame: Any) -> None:
+            self._terminated = True
+            sched.request_stop()
+
+        return signal.signal(signal.SIGTERM, on_term)
 
     def _preflight(self) -> bool:
         """Refuse, before the motor is enabled, a command known in advance to break a limit.

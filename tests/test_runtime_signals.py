@@ -1,0 +1,52 @@
+"""SIGTERM to a process in the middle of a run: the normal exit, not a kill with torque."""
+
+import os
+import signal
+import subprocess
+import sys
+import textwrap
+import time
+from pathlib import Path
+
+import pytest
+
+from hil.runtime.recorder import read_raw_records
+
+_CHILD = textwrap.dedent("""
+    import sys
+    sys.path.insert(0, {tests!r})
+    from _runtime_helpers import NO_RT, RATE, in_process_amp, position_controller, supervisor
+    from hil.runtime.recorder import RawRecordWriter
+    from hil.runtime.run import BenchRun
+
+    with in_process_amp("sponges") as sim:
+        drv = sim.driver()
+        run = BenchRun(drv, position_controller(), rate_hz=RATE, duration_s=10.0,
+                       supervisor=supervisor(), recorder=RawRecordWriter({path!r}),
+                       scheduler_cfg=NO_RT)
+        print("starting", flush=True)
+        res = run.run()
+        print(res.stop_reason, res.stop_detail, res.n_ticks, sim.amp.torque_free, drv.closed,
+              flush=True)
+""")
+
+
+@pytest.mark.timeout(120)
+def test_sigterm_ends_the_run_through_the_safe_exit(tmp_path):
+    path = tmp_path / "term.raw"
+    code = _CHILD.format(tests=str(Path(__file__).parent), path=str(path))
+    proc = subprocess.Popen([sys.executable, "-c", code], stdout=subprocess.PIPE, text=True)
+    try:
+        assert proc.stdout.readline().strip() == "starting"
+        time.sleep(2.0)  # the 10 s run is under way (real clock, 2 kHz)
+        os.kill(proc.pid, signal.SIGTERM)
+        out, _ = proc.communicate(timeout=60)
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+    reason, detail, n_ticks, torque_free, closed = out.split()[:2] + out.split()[-3:]
+    assert reason == "interrupted" and "SIGTERM" in out
+    assert torque_free == "True" and closed == "True"
+    assert 0 < int(n_ticks) < 20000
+    records, stop = read_raw_records(path)
+    assert len(records) == int(n_ticks) and stop["stop_reason"] == "interrupted"
