@@ -187,3 +187,32 @@ def test_open_transport_and_driver_from_link_config():
     t = open_transport(load_link("virtual"))
     assert isinstance(t, CanTransport)
     t.close()
+
+
+def _flags(*argv: str):
+    import argparse
+
+    from hil.drivers.link_config import add_link_arguments, link_from_args
+
+    p = argparse.ArgumentParser()
+    add_link_arguments(p)
+    return link_from_args(p.parse_args(list(argv)))
+
+
+def test_link_from_command_line_flags():
+    link = _flags("--link", "slcan-pty", "--channel", "/dev/pts/9", "--rate-hz", "2000")
+    assert (link.can.interface, link.can.channel, link.rate_hz) == ("slcan", "/dev/pts/9", 2000)
+    assert link.can.options["sleep_after_open"] == 0.0  # kept from the file
+    link = _flags("--interface", "socketcand", "--channel", "can0", "--can-option", "host=10.1.2.3",
+                  "--can-option", "port=29536", "--can-option", "tcp_tune=true")
+    assert link.kind == "can" and link.can.options == {"host": "10.1.2.3", "port": 29536,
+                                                       "tcp_tune": True}
+    link = _flags("--serial", "socket://127.0.0.1:5000", "--baudrate", "1000000", "--node-id", "3")
+    assert (link.kind, link.serial.url, link.serial.baudrate, link.node_id) == (
+        "serial", "socket://127.0.0.1:5000", 1_000_000, 3)
+    with pytest.raises(UsageError, match=r"^--bitrate: CAN flags do not apply to a serial link$"):
+        _flags("--link", "serial-pty", "--bitrate", "500000")
+    with pytest.raises(ConfigError, match=r"^command line: key 'can.bitrate': input should be less"):
+        _flags("--interface", "pcan", "--channel", "PCAN_USBBUS1", "--bitrate", "5000000")
+    with pytest.raises(UsageError, match=r"^--can-option 'host' is not KEY=VALUE$"):
+        _flags("--interface", "virtual", "--channel", "x", "--can-option", "host")

@@ -23,6 +23,7 @@ own configuration: the ``CAN_INTERFACE`` / ``CAN_CHANNEL`` / ``CAN_BITRATE`` /
 
 from __future__ import annotations
 
+import argparse
 from pathlib import Path
 from typing import Annotated, Literal
 
@@ -98,3 +99,91 @@ def load_link(name_or_path: str | Path) -> LinkConfig:
     """Load and validate a link file; errors name the file, key and range."""
     path = resolve_link_path(name_or_path)
     return check_link(validate(LinkConfig, read_toml(path), path), path)
+
+
+# ------------------------------------------------------------------ command line
+
+
+def add_link_arguments(parser: argparse.ArgumentParser) -> None:
+    """``--link`` plus flags that override or replace it (python-can and pyserial terms)."""
+    g = parser.add_argument_group("link (configs/links/*.toml, or flags)")
+    g.add_argument("--link", metavar="NAME|PATH", help="link config: configs/links/NAME.toml or a path")
+    g.add_argument("--interface", help="python-can interface (socketcan, pcan, kvaser, slcan, "
+                                      "socketcand, virtual, ...); without --link: a CAN link")
+    g.add_argument("--channel", help="CAN channel (can0, /dev/ttyACM0, PCAN_USBBUS1, ...)")
+    g.add_argument("--bitrate", type=int, help="CAN bitrate [bit/s]")
+    g.add_argument("--fd", action="store_true", default=None, help="CAN FD")
+    g.add_argument("--data-bitrate", type=int, help="CAN FD data bitrate [bit/s]")
+    g.add_argument("--can-option", action="append", default=[], metavar="KEY=VALUE",
+                   help="extra python-can interface argument (repeatable), e.g. host=10.0.0.2")
+    g.add_argument("--serial", metavar="URL", help="serial link: device or pyserial URL "
+                                                   "(/dev/ttyUSB0, socket://host:port, loop://)")
+    g.add_argument("--baudrate", type=int, help="serial baud rate")
+    g.add_argument("--node-id", type=int, help="amplifier node id")
+    g.add_argument("--rate-hz", type=float, help="command rate [Hz]")
+
+
+def _option_value(text: str) -> OptionValue:
+    low = text.lower()
+    if low in ("true", "false"):
+        return low == "true"
+    for conv in (int, float):
+        try:
+            return conv(text)
+        except ValueError:
+            pass
+    return text
+
+
+def link_from_args(args: argparse.Namespace) -> LinkConfig:
+    """The link the flags of :func:`add_link_arguments` describe.
+
+    ``--link`` loads a file and the other flags override its keys; without it,
+    ``--serial`` makes a serial link and anything else a CAN link whose missing keys
+    python-can's own configuration (CAN_INTERFACE, ~/.canrc) fills in.
+    """
+    from hil.errors import UsageError
+
+    if args.link:
+        path = resolve_link_path(args.link)
+        data = read_toml(path)
+        where: str | Path = f"{path} (with command-line overrides)"
+    else:
+        data = {"name": "command line", "kind": "serial" if args.serial else "can"}
+        where = "command line"
+    kind = data.get("kind")
+    if args.serial and kind != "serial":
+        raise UsageError("--serial makes a serial link: it cannot be combined with a CAN --link")
+    can_flags = [f for f in ("interface", "channel", "bitrate", "fd", "data_bitrate")
+                 if getattr(args, f) is not None] + (["can_option"] if args.can_option else [])
+    if kind == "serial":
+        if can_flags:
+            names = ", ".join("--" + f.replace("_", "-") for f in can_flags)
+            raise UsageError(f"{names}: CAN flags do not apply to a serial link")
+        ser = dict(data.get("serial") or {})
+        if args.serial:
+            ser["url"] = args.serial
+        if args.baudrate is not None:
+            ser["baudrate"] = args.baudrate
+        data["serial"] = ser
+    else:
+        if args.baudrate is not None:
+            raise UsageError("--baudrate applies to serial links; CAN uses --bitrate")
+        can_cfg = dict(data.get("can") or {})
+        for f in ("interface", "channel", "bitrate", "fd", "data_bitrate"):
+            if getattr(args, f) is not None:
+                can_cfg[f] = getattr(args, f)
+        options = dict(can_cfg.get("options") or {})
+        for item in args.can_option:
+            key, sep, value = item.partition("=")
+            if not sep or not key:
+                raise UsageError(f"--can-option '{item}' is not KEY=VALUE")
+            options[key.strip()] = _option_value(value.strip())
+        if options:
+            can_cfg["options"] = options
+        data["can"] = can_cfg
+    if args.node_id is not None:
+        data["node_id"] = args.node_id
+    if args.rate_hz is not None:
+        data["rate_hz"] = args.rate_hz
+    return check_link(validate(LinkConfig, data, where), where)
