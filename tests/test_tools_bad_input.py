@@ -23,6 +23,7 @@ def demos(tmp_path_factory):
         "b": ["position", "--sample", "vinyl_balls", "--rate-hz", 1000, "--seed", 2],
         "fast": ["position", "--sample", "vinyl_balls", "--rate-hz", 2000],
         "force": ["force", "--sample", "vinyl_balls", "--rate-hz", 1000],
+        "a2": ["position", "--sample", "balloons", "--rate-hz", 1000, "--seed", 7],
     }
     for name, args in spec.items():
         assert hil("capture", *args, *base, "-o", d / f"{name}.mcap") == 0
@@ -150,3 +151,26 @@ def test_help_has_examples(cmd, capsys):
     assert exc.value.code == 0
     out = capsys.readouterr().out
     assert "examples:" in out and f"hil {cmd} " in out
+
+
+@pytest.mark.slow
+@pytest.mark.timeout(120)
+def test_two_grasps_of_the_same_object_fall_back_to_mrs(demos, capsys, tmp_path):
+    assert hil("replay", demos / "a.mcap", demos / "a2.mcap", "--sample", "sponges", "--seed", 4,
+               "-o", tmp_path / "ad.mcap") == 0
+    err = capsys.readouterr().err
+    assert "warning: demonstrations A (balloons) and B (balloons) differ by only" in err
+    assert "falls back to alpha_A = 1, i.e. MRS with A" in err
+    ad = read_recording(tmp_path / "ad.mcap")
+    assert ad.metadata["mode"] == "mrs" and ad.metadata["requested_mode"] == "adaptive"
+    assert np.all(ad.channel("alpha_a") == 1.0)
+    assert hil("replay", demos / "a.mcap", "--sample", "sponges", "--seed", 4,
+               "-o", tmp_path / "mrs.mcap") == 0
+    assert np.array_equal(ad.channel("x_meas_rad"),
+                          read_recording(tmp_path / "mrs.mcap").channel("x_meas_rad"))
+    # a pair of different objects is blended, without a warning
+    capsys.readouterr()
+    assert hil("replay", demos / "a.mcap", demos / "b.mcap", "--sample", "sponges",
+               "-o", tmp_path / "ok.mcap") == 0
+    assert "warning" not in capsys.readouterr().err
+    assert read_recording(tmp_path / "ok.mcap").metadata["mode"] == "adaptive"

@@ -55,34 +55,55 @@ def den_profile(a: Demonstration, b: Demonstration, *, m: float, d: float, k: fl
             + m * (b.acceleration_rad_s2 - a.acceleration_rad_s2))
 
 
+def _rel_rms(a: np.ndarray, b: np.ndarray) -> float:
+    scale = float(np.sqrt(np.mean(a * a)))
+    return float(np.sqrt(np.mean((a - b) ** 2))) / scale if scale > 0 else 0.0
+
+
 def check_replay_pair(a: Demonstration, b: Demonstration, *, den_min: float = 0.001,
                       k_range_nm_per_rad: tuple[float, float] = (0.5, 20.0),
-                      small_fraction: float = 0.95) -> bool:
-    """Refuse a pair that cannot be blended; warn if it would (almost) never leave MRS.
+                      small_fraction: float = 0.95, min_difference: float = 0.02) -> bool:
+    """Refuse a pair that cannot be blended; warn when alpha cannot be determined.
 
     Different rates, lengths or modes are a UsageError (hil.adaptation's check).
-    alpha_A falls back to 1 (MRS with A) at every tick where |den| of eq. (14) is
-    below ``den_min``. If that holds on at least ``small_fraction`` of the ticks for
-    every object stiffness in ``k_range_nm_per_rad`` (inertia and damping terms at
-    the nominal scale), the adaptive replay is MRS with A in all but name: an
-    IdenticalDemonstrationsWarning says so and False is returned; True otherwise.
+
+    alpha_A comes from den of eq. (14), the difference between A and B weighed by
+    the object's impedance. It cannot be determined, and the replay should be MRS
+    with A, when
+
+    - |den| stays below ``den_min`` (where alpha_A falls back to 1) on at least
+      ``small_fraction`` of the ticks for every object stiffness in
+      ``k_range_nm_per_rad`` (identical demonstrations), or
+    - A and B differ by less than ``min_difference`` (relative RMS) in position and
+      in force: two grasps of the same object, whose den is measurement noise that
+      would swing alpha_A between its clamps.
+
+    Either case gets an IdenticalDemonstrationsWarning saying so, and False is
+    returned; True otherwise.
     """
     check_pair(a, b)
     fractions = []
     for k in np.geomspace(*k_range_nm_per_rad, 7):
         den = den_profile(a, b, m=1.5e-5, d=0.005, k=float(k))
         fractions.append(float(np.mean(np.abs(den) < den_min)))
+    rel_x = _rel_rms(a.position_rad, b.position_rad)
+    rel_f = _rel_rms(a.force_nm, b.force_nm)
+    same = a.meta.get("path") and a.meta.get("path") == b.meta.get("path")
+    who = f"demonstrations A ({a.sample or '?'}) and B ({b.sample or '?'})"
     if min(fractions) >= small_fraction:
-        same = a.meta.get("path") and a.meta.get("path") == b.meta.get("path")
-        warnings.warn(
-            f"demonstrations A ({a.sample or '?'}) and B ({b.sample or '?'}) are "
-            + ("the same file" if same else "practically identical")
-            + f": |den| of eq. (14) stays below adaptation.den_min = {den_min:g} on "
-            f"{100 * min(fractions):.0f}% or more of the ticks for any object stiffness "
-            f"from {k_range_nm_per_rad[0]:g} to {k_range_nm_per_rad[1]:g} N m/rad, so alpha "
-            "cannot be determined and the adaptive replay falls back to alpha_A = 1, i.e. "
-            "MRS with A. Capture B on an object of a different stiffness.",
-            IdenticalDemonstrationsWarning, stacklevel=2,
-        )
-        return False
-    return True
+        why = (("are the same file" if same else "are identical")
+               + f": |den| of eq. (14) stays below adaptation.den_min = {den_min:g} on "
+               f"{100 * min(fractions):.0f}% or more of the ticks for any object stiffness "
+               f"from {k_range_nm_per_rad[0]:g} to {k_range_nm_per_rad[1]:g} N m/rad")
+    elif max(rel_x, rel_f) < min_difference:
+        why = (f"differ by only {100 * rel_x:.2f}% in position and {100 * rel_f:.2f}% in "
+               f"force (RMS): two grasps of the same object, whose den (eq. 14) is "
+               "measurement noise that would swing alpha_A between its clamps")
+    else:
+        return True
+    warnings.warn(
+        f"{who} {why}; alpha cannot be determined, so the adaptive replay falls back to "
+        "alpha_A = 1, i.e. MRS with A. Capture B on an object of a different stiffness.",
+        IdenticalDemonstrationsWarning, stacklevel=2,
+    )
+    return False

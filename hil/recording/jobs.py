@@ -287,14 +287,18 @@ def replay(out: str | Path, demo_paths: list[str | Path], *, spec: BenchSpec,
     rate_hz = demos[0].rate_hz
     gains.check_rate(rate_hz)
     notes: list[str] = []
+    requested = method
     if method == "adaptive":
         with warnings.catch_warnings(record=True) as caught:
             warnings.simplefilter("always")
-            check_replay_pair(demos[0], demos[1], den_min=gains.adaptation.den_min)
+            blendable = check_replay_pair(demos[0], demos[1], den_min=gains.adaptation.den_min)
         for w in caught:
             if issubclass(w.category, IdenticalDemonstrationsWarning):
                 notes.append(str(w.message))
             warnings.warn_explicit(w.message, w.category, w.filename, w.lineno)
+        if not blendable:
+            method = "mrs"   # what alpha_A = 1 throughout is; said in the file's notes
+    if method == "adaptive":
         ctrl = Controller(gains, rate_hz, ControlMode.ADAPTIVE, demo_a=demos[0], demo_b=demos[1])
     else:
         ctrl = Controller(gains, rate_hz, ControlMode.MRS, demo_a=demos[0])
@@ -307,6 +311,7 @@ def replay(out: str | Path, demo_paths: list[str | Path], *, spec: BenchSpec,
         z = bench.zero(zero_settings, gains) if zero_settings is not None else None
         meta = _metadata(spec, gains, rate_hz, method, bench, config, {
             "demo_mode": demos[0].mode,
+            "requested_mode": requested,
             "duration_s": demos[0].duration_s,
             "demonstrations": [
                 {"role": role, "path": str(r.path), "sample": r.sample,
