@@ -60,3 +60,31 @@ def test_adaptive_run_at_2khz_over_slcan_in_real_time_matches_lockstep(tmp_path)
     assert rec.n_samples == 20000
     assert np.array_equal(rec.channel("tick"), np.arange(20000))
     assert np.allclose(rec.channel("x_fb_rad"), res.log["x_fb_rad"])
+
+
+@pytest.mark.slow
+@pytest.mark.timeout(120)
+def test_lost_telemetry_over_slcan_in_real_time_stops_with_the_torque_off(tmp_path):
+    from _runtime_helpers import position_controller
+
+    from hil.runtime.recorder import RawRecordWriter, read_raw_records
+
+    cfg = SchedulerConfig(scheduler=LoopConfig(rate_hz=RATE, max_consecutive_late_s=1.0),
+                          realtime=RealtimeConfig(mode="best_effort"))
+    path = tmp_path / "mute.raw"
+    # the amplifier falls silent 1.5 s after it started (device time)
+    with SimAmpProcess("slcan", rate_hz=RATE, time_mode="realtime", sample=SAMPLE,
+                       watchdog_ms=500.0, torque_limit_nm=AMP_TORQUE_LIMIT_NM, cpus=[0],
+                       rt_priority=30, inject="mute_after_s=1.5") as amp:
+        drv = AmplifierDriver.from_link(amp.link, rate_hz=RATE, telemetry_timeout_s=0.3,
+                                        exchange_timeout_s=0.15)
+        run = BenchRun(drv, position_controller(), rate_hz=RATE, duration_s=5.0,
+                       supervisor=Supervisor(load_safety_config(), RATE),
+                       recorder=RawRecordWriter(path), scheduler_cfg=cfg, link=amp.link)
+        res = run.run()
+    assert res.stop_reason == "telemetry_timeout", res.stop_detail
+    assert "DISABLE sent" in res.stop_detail
+    assert 0.2 < res.n_ticks / RATE < 1.6
+    assert "torque free: True" in amp.stderr
+    records, stop = read_raw_records(path)
+    assert len(records) == res.n_ticks and stop["stop_reason"] == "telemetry_timeout"
