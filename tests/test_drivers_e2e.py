@@ -333,13 +333,13 @@ def test_sim_amp_cli_errors_and_self_test():
     r = subprocess.run([sys.executable, "-m", "tools.main", "sim-amp", "--serve", "serial",
                         "--inject", "bogus=1"], cwd=ROOT, capture_output=True, text=True,
                        timeout=60)
-    assert r.returncode == 2 and r.stdout == ""
-    assert r.stderr.startswith("error: --inject: unknown key 'bogus' (known: corrupt, ")
+    assert (r.returncode, r.stdout) == (2, ""), r.stderr
+    assert r.stderr.startswith("error: --inject: unknown key 'bogus' (known: corrupt, "), r.stderr
     r = subprocess.run([sys.executable, "-m", "tools.main", "sim-amp", "--serve", "virtual",
                         "--self-test-cycles", "500"], cwd=ROOT, capture_output=True, text=True,
                        timeout=60)
-    assert r.returncode == 0 and r.stdout == "virtual:hil-sim-self-test\n"
-    assert "500 lockstep exchanges" in r.stderr and "torque free: True" in r.stderr
+    assert (r.returncode, r.stdout) == (0, "virtual:hil-sim-self-test\n"), r.stderr
+    assert "500 lockstep exchanges" in r.stderr and "torque free: True" in r.stderr, r.stderr
 
 
 def _vcan0_missing() -> str:

@@ -376,3 +376,16 @@ def test_inject_mute_freeze_and_fault():
     # the fault, then (commands keep coming in FAULT) one COMMAND_NOT_ENABLED warning
     assert [r[0] for r in reports] == [FaultCode.OVERTEMPERATURE, FaultCode.COMMAND_NOT_ENABLED]
     assert amp.state == DeviceState.FAULT and amp.torque_free
+
+
+def test_serving_loop_wakes_by_the_watchdog_deadline():
+    # AmpServer.serve_forever waits on the port at most until next_deadline(): with a
+    # silent host that is the watchdog expiry, so the trip is not late by a poll period
+    amp, clock = make_amp(heartbeat_hz=1.0)
+    state_cmd(amp, StateCommand.ENABLE)
+    command(amp, 1, 0.0)
+    t_cmd = clock.t
+    assert amp.next_deadline(clock.t) == pytest.approx(t_cmd + 5e-3)
+    amp2, clock2 = make_amp(time_mode="realtime", heartbeat_hz=1.0)
+    state_cmd(amp2, StateCommand.ENABLE)
+    assert amp2.next_deadline(clock2.t) == pytest.approx(clock2.t + 1e-3)  # next plant step

@@ -202,6 +202,10 @@ def _self_test(args: argparse.Namespace, amp: Any) -> int:
 def run(args: argparse.Namespace) -> int:
     from hil.sim.ports import AmpServer
 
+    if args.port and args.serve != "socketcand":
+        raise UsageError(f"--port is the socketcand TCP port; --serve {args.serve} prints its "
+                         "own address")
+
     amp = _amplifier(args)
     if args.serve == "virtual":
         return _self_test(args, amp)

@@ -309,7 +309,9 @@ class AmplifierDriver:
                 if hb is None:
                     break
                 seen = True
-                if hb[0] == expected:
+                # the expected state, or one this command leaves as it is (FAULT for ENABLE
+                # or DISABLE): a periodic heartbeat from before the command shows neither
+                if hb[0] == expected or next_state(DeviceState(hb[0]), cmd) == hb[0]:
                     return
             if seen:
                 return  # the device answered with another state; callers check self.state

@@ -192,6 +192,10 @@ class SimulatedAmplifier:
         if self.muted:
             return
         now = self.clock() if now_s is None else now_s
+        if not self._link_up:
+            # the host has spoken: from now on heartbeats go out, the first one at once
+            self._link_up = True
+            self._next_heartbeat = now
         handler = self._dispatch.get(msg_type)
         try:
             if handler is None:
@@ -202,9 +206,6 @@ class SimulatedAmplifier:
             self._warn(FaultCode.PROTOCOL_ERROR, detail=self.rx_errors)
             return
         self.rx_frames += 1
-        if not self._link_up:
-            self._link_up = True
-            self._next_heartbeat = now
 
     def poll(self, now_s: float | None = None) -> None:
         """Time-driven work: watchdog, heartbeat, real-time plant steps, delayed frames."""

@@ -76,12 +76,24 @@ class SocketcandServer(DevicePort):
         self._buf = ""
 
     def _send(self, text: str) -> None:
-        if self.client is None:
+        client = self.client
+        if client is None:
             return
+        data = text.encode("ascii")
         try:
-            self.client.setblocking(True)
-            self.client.sendall(text.encode("ascii"))
-            self.client.setblocking(False)
+            n = client.send(data)  # non-blocking: one frame almost always goes in one call
+            if n < len(data):
+                client.setblocking(True)
+                client.sendall(data[n:])
+                client.setblocking(False)
+        except BlockingIOError:
+            client.setblocking(True)
+            try:
+                client.sendall(data)
+            except OSError:
+                self._drop_client()
+                return
+            client.setblocking(False)
         except OSError:
             self._drop_client()
 
