@@ -19,13 +19,14 @@ import numpy as np
 from firmware_protocol.params import ParamId
 from hil.drivers.amplifier import AmplifierDriver, Telemetry
 from hil.drivers.link_config import load_link, resolve_link_path
-from hil.errors import HilError, UsageError
+from hil.errors import HilError, SafetyTripError, UsageError
 from hil.recording.buslog import BusLogger, LoggingBus
 from hil.recording.simbench import ContactSearch, ZeroResult, ZeroSettings
 from hil.runtime import records as R
 from hil.runtime.config import load_scheduler_config
+from hil.runtime.realtime import RealtimeSession
 from hil.runtime.run import BenchRun
-from hil.runtime.scheduler import Scheduler
+from hil.runtime.scheduler import STOP_OVERRUN, Scheduler
 from hil.runtime.supervisor import Supervisor
 
 
@@ -126,13 +127,16 @@ class LinkBench:
                 self.watchdog_ms = got / 1e3
 
     def zero(self, settings: ZeroSettings, gains) -> ZeroResult:
-        """Close slowly until contact, paced by the runtime's scheduler; torque off after."""
+        """Close slowly until contact, paced by the runtime's scheduler under the same
+        real-time set-up as a run; the torque is off afterwards, however it ends."""
         drv = self.driver
         self.connect()
-        tel = drv.enable()
-        search = ContactSearch(settings, gains, self.rate_hz, tel.position_rad)
-        loop = load_scheduler_config(self.spec.scheduler_path).scheduler
-        sched = Scheduler(self.rate_hz, loop, stages=("zero",))
+        sched_cfg = load_scheduler_config(self.spec.scheduler_path)
+        # the compiled controller loads before the amplifier is enabled (its watchdog runs)
+        search = ContactSearch(settings, gains, self.rate_hz, drv.telemetry.position_rad)
+        search.warm_up()
+        sched = Scheduler(self.rate_hz, sched_cfg.scheduler, stages=("zero",))
+        tel = drv.telemetry
 
         def tick(i: int) -> bool:
             tau = search.step(tel.position_rad)
@@ -144,13 +148,22 @@ class LinkBench:
             return True
 
         try:
-            sched.run(tick, search.n_ticks)
+            with RealtimeSession(sched_cfg.realtime, duration_s=search.n_ticks / self.rate_hz):
+                drv.enable()
+                search.x0_rad = tel.position_rad   # where the finger is now
+                res = sched.run(tick, search.n_ticks)
         finally:
             try:
                 drv.send_command(0.0)
             finally:
                 drv.disable()
         if search.result is None:
+            if res.stop_reason == STOP_OVERRUN:
+                st = res.stats
+                raise SafetyTripError(
+                    f"zeroing stopped: {st.max_consecutive_overruns} consecutive late ticks at "
+                    f"{self.rate_hz:g} Hz (limit max_consecutive_late_s in the scheduler "
+                    "config); the host cannot keep the loop rate", reason="overrun")
             raise search.failure()
         self.offset_rad = search.result.offset_rad
         return search.result

@@ -14,6 +14,7 @@ closing ramp under position control until the RFOB force passes a small threshol
 
 from __future__ import annotations
 
+import copy
 import time
 from dataclasses import dataclass
 
@@ -108,6 +109,11 @@ class ContactSearch:
         else:
             self._above = 0
         return tau
+
+    def warm_up(self) -> None:
+        """Step a copy once: the compiled tick loads (100s of ms the first time) before a
+        real-time loop depends on it."""
+        copy.deepcopy(self.ctrl).step(0.0)
 
     @property
     def exhausted(self) -> bool:
