@@ -29,6 +29,7 @@ class LiveProgress:
         self._t_wall0: float | None = None
         self._last_draw = 0.0
         self._n = 0
+        self._n0 = 0
         self._peak_force_nm = 0.0
         self._last: dict[str, float] = {}
 
@@ -42,7 +43,9 @@ class LiveProgress:
             return
         now = time.monotonic()
         if self._t_wall0 is None:
+            # the rate is counted from the arrival of the first block on
             self._t_wall0 = now
+            self._n0 = len(records)
         self._n += len(records)
         names = records.dtype.names
         last = records[-1]
@@ -59,7 +62,7 @@ class LiveProgress:
     def line(self) -> str:
         wall = (time.monotonic() - self._t_wall0) if self._t_wall0 is not None else 0.0
         t = self._last.get("t_s", self._n / self.rate_hz)
-        achieved = self._n / wall if wall > 0 else 0.0
+        achieved = (self._n - self._n0) / wall if wall > 0 else 0.0
         f = self._last.get("f_rfob_nm", float("nan"))
         return (
             f"{self.label}: {t:6.2f}/{self.duration_s:.2f} s  "
