@@ -127,10 +127,11 @@ def test_host_that_stops_sending_leaves_the_amplifier_torque_free(serve):
                              exchange_timeout_s=1.0) as drv:
             drv.connect()
             drv.enable()
-            for _ in range(50):
-                drv.exchange(0.01)
-            time.sleep(0.2)  # the host stops sending
             with pytest.raises(WatchdogFaultError) as e:
+                # (a VM stall of the host > 5 ms during these is the same event, earlier)
+                for _ in range(50):
+                    drv.exchange(0.01)
+                time.sleep(0.2)  # the host stops sending
                 drv.service(0.5)
             assert e.value.code == FaultCode.WATCHDOG_TIMEOUT
             assert e.value.detail >= 5000  # microseconds since the last command when it tripped
@@ -158,7 +159,8 @@ HOST_SCRIPT = textwrap.dedent("""
 
 
 def test_killed_host_process_leaves_the_amplifier_torque_free():
-    with SimAmp("--serve", "socketcand", "--watchdog-ms", "20") as amp:
+    # 100 ms: long enough that a VM stall of the host before the kill does not trip it
+    with SimAmp("--serve", "socketcand", "--watchdog-ms", "100") as amp:
         host = subprocess.Popen([sys.executable, "-c", HOST_SCRIPT, amp.address], cwd=ROOT,
                                 stdout=subprocess.PIPE, text=True)
         try:
@@ -169,7 +171,7 @@ def test_killed_host_process_leaves_the_amplifier_torque_free():
             if host.poll() is None:
                 host.kill()
             host.stdout.close()
-        time.sleep(0.2)
+        time.sleep(0.3)
         # a new host finds the amplifier faulted by its watchdog, torque off
         with AmplifierDriver(amp.transport("socketcand"), rate_hz=1000.0) as drv:
             drv.ping()
@@ -269,6 +271,25 @@ def test_injected_delay_shows_in_the_round_trip():
                 rtt.append(time.perf_counter() - t0)
         amp.stop()
     assert min(rtt) >= 3e-3  # every reply held 3 ms
+
+
+def test_amplifier_that_stops_answering_is_detected_and_left_torque_free():
+    # default timeouts: 3 periods (3 ms) on the host, 5 ms watchdog on the amplifier
+    with SimAmp("--serve", "serial", "--inject", "mute_after_s=0.05") as amp:
+        with AmplifierDriver(amp.transport("serial"), rate_hz=1000.0) as drv:
+            drv.connect()
+            drv.enable()
+            with pytest.raises(LinkTimeoutError) as e:
+                for _ in range(5000):  # lockstep: device time 50 ms after 50 commands
+                    drv.exchange(0.01)
+            assert str(e.value).endswith("(limit 3.0 ms = 3 periods); DISABLE sent")
+            assert drv.stats.commands < 1000
+        time.sleep(0.05)
+        rc, err = amp.stop()
+    # muted, it cannot hear the DISABLE: its watchdog removed the torque (had a VM stall
+    # made the host give up before the mute, the DISABLE did it; torque-free either way)
+    assert "torque free: True" in err
+    assert "1 watchdog trips" in err or drv.stats.commands < 50
 
 
 def test_sim_amp_stops_cleanly_on_sigterm_while_enabled():

@@ -356,6 +356,10 @@ def test_inject_mute_freeze_and_fault():
     state_cmd(amp, StateCommand.ENABLE)
     answered = [bool(of_type(command(amp, k, 0.0), M.TELEMETRY)) for k in range(1, 11)]
     assert answered == [True] * 4 + [False] * 6  # device time 5 ms reached at the 5th step
+    # muted, it hears nothing either: its watchdog takes the torque off
+    amp.clock.advance(0.01)
+    amp.poll()
+    assert amp.state == DeviceState.FAULT and amp.torque_free and list(amp.outbox) == []
 
     amp, _ = make_amp(inject=FaultInjection(freeze_encoder_after_s=0.01))
     state_cmd(amp, StateCommand.ENABLE)

@@ -91,40 +91,35 @@ def test_slcan_closed_channel_and_bitrate_mismatch(slcan):
 
 def test_socketcand_handshake_and_frames():
     server = SocketcandServer(node_id=1, port=0, channel="can0")
+    frames: list = []
+
+    def reply(s: socket.socket, text: bytes | None = None) -> bytes:
+        """Send ``text``, serve until the server answers; the answer (one segment)."""
+        if text is not None:
+            s.sendall(text)
+        deadline = time.monotonic() + 2
+        while time.monotonic() < deadline:
+            frames.extend(server.read_frames())
+            if select.select([s], [], [], 0.002)[0]:
+                return s.recv(256)
+        raise AssertionError("no answer")
+
     try:
         with socket.create_connection((server.host, server.port), timeout=2) as s:
-            s.settimeout(2)
-
-            def pump_until(n: int = 1) -> list:
-                frames: list = []
-                deadline = time.monotonic() + 2
-                while time.monotonic() < deadline and len(frames) < n:
-                    frames += server.read_frames()
-                    time.sleep(0.002)
-                return frames
-
-            pump_until(0)
-            server.read_frames()  # accept
-            assert s.recv(256) == b"< hi >"
-            s.sendall(b"< open vcan9 >")
-            server.read_frames()
-            time.sleep(0.01)
-            server.read_frames()
-            assert s.recv(256) == b"< error unknown bus >"
-            s.sendall(b"< open can0 >")
-            time.sleep(0.01)
-            server.read_frames()
-            assert s.recv(256) == b"< ok >"
-            s.sendall(b"< rawmode >")
-            time.sleep(0.01)
-            server.read_frames()
-            assert s.recv(256) == b"< ok >"
+            assert reply(s) == b"< hi >"
+            assert reply(s, b"< open vcan9 >") == b"< error unknown bus >"
+            assert reply(s, b"< open can0 >") == b"< ok >"
+            assert reply(s, b"< rawmode >") == b"< ok >"
             payload = encode_command(3, -0.125)
             ident = can_id(MessageType.COMMAND, 1)
             # python-can's client: unpadded hex bytes; two frames in one segment
             one = f"< send {ident:03X} 8 " + " ".join(f"{b:x}" for b in payload) + " >"
             s.sendall((one + one).encode())
-            assert pump_until(2) == [(MessageType.COMMAND, payload)] * 2
+            deadline = time.monotonic() + 2
+            while len(frames) < 2 and time.monotonic() < deadline:
+                frames.extend(server.read_frames())
+                time.sleep(0.001)
+            assert frames == [(MessageType.COMMAND, payload)] * 2
             server.write_frame(MessageType.TELEMETRY, bytes.fromhex("00ff00ff00ff00ff"))
             text = s.recv(256).decode()
             tel_id = can_id(MessageType.TELEMETRY, 1)

@@ -43,7 +43,7 @@ def test_capture_replay_report_over_the_virtual_link(tmp_path, capsys):
                "-o", d / "a.mcap", "--bus-log", d / "a.blf") == 0
     assert hil("capture", "position", "--sample", "sponges", *LINK, "--duration-s", 2,
                "--seed", 2, "-o", d / "b.mcap") == 0
-    # soft samples: the simulated amplifier clamps the motor torque (configs/amplifier.toml)
+    # soft samples and 2 s: torques stay well inside the amplifier and supervisor limits
     assert hil("replay", d / "a.mcap", d / "b.mcap", "--sample", "puffs", "--link", "virtual",
                "--scheduler", SCHED, "--watchdog-ms", 500, "-o", d / "ad.mcap") == 0
     capsys.readouterr()

@@ -211,8 +211,7 @@ class SimulatedAmplifier:
         """Time-driven work: watchdog, heartbeat, real-time plant steps, delayed frames."""
         now = self.clock() if now_s is None else now_s
         self._check_time_faults()
-        if self.muted:
-            return
+        # a muted amplifier hears and says nothing, but its watchdog and plant still run
         if self.state == DeviceState.ENABLED and now - self._last_cmd_wall > self.watchdog_s:
             self.watchdog_trips += 1
             self._fault(FaultCode.WATCHDOG_TIMEOUT, round((now - self._last_cmd_wall) * 1e6))
@@ -232,8 +231,9 @@ class SimulatedAmplifier:
         if self._delayed:
             while self._delayed and self._delayed[0][0] <= now:
                 _, t, p, bad = self._delayed.popleft()
-                self.outbox.append((t, p, bad))
-                self.tx_frames += 1
+                if not self.muted:
+                    self.outbox.append((t, p, bad))
+                    self.tx_frames += 1
 
     def next_deadline(self, now_s: float) -> float:
         """Latest wall time by which :meth:`poll` must run again."""
