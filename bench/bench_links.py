@@ -77,7 +77,7 @@ def closed_loop(drv: AmplifierDriver, cycles: int) -> tuple[np.ndarray, float]:
 
 
 def run_virtual(cycles: int) -> tuple[np.ndarray, float]:
-    cfg = AmplifierConfig(rate_hz=RATE_HZ, watchdog_timeout_s=5.0)
+    cfg = AmplifierConfig(rate_hz=RATE_HZ, watchdog_timeout_s=1.0)
     with InProcessAmplifier(config=cfg) as sim, sim.driver() as drv:
         return closed_loop(drv, cycles)
 
@@ -85,7 +85,7 @@ def run_virtual(cycles: int) -> tuple[np.ndarray, float]:
 def run_process(serve: str, cycles: int) -> tuple[np.ndarray, float]:
     proc = subprocess.Popen(
         [sys.executable, "-m", "tools.main", "sim-amp", "--serve", serve,
-         "--watchdog-ms", "5000", "--rate-hz", str(RATE_HZ)],
+         "--watchdog-ms", "1000", "--rate-hz", str(RATE_HZ)],
         cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.DEVNULL, text=True)
     try:
         addr = proc.stdout.readline().strip()

@@ -101,7 +101,7 @@ def run_counts(drv: AmplifierDriver, torques: list[float]) -> list[int]:
 
 @pytest.fixture(scope="module")
 def reference_counts() -> list[int]:
-    cfg = AmplifierConfig(watchdog_timeout_s=5.0)
+    cfg = AmplifierConfig(watchdog_timeout_s=1.0)
     with InProcessAmplifier(config=cfg, seed=4) as sim, sim.driver() as drv:
         counts = run_counts(drv, torque_profile(400))
     assert max(counts) - min(counts) > 50  # the finger really moved
@@ -110,7 +110,7 @@ def reference_counts() -> list[int]:
 
 @pytest.mark.parametrize("serve", ["slcan", "socketcand", "serial"])
 def test_same_commands_same_counts_over_every_transport(serve, reference_counts):
-    with SimAmp("--serve", serve, "--watchdog-ms", "5000", "--seed", "4") as amp:
+    with SimAmp("--serve", serve, "--watchdog-ms", "1000", "--seed", "4") as amp:
         with AmplifierDriver(amp.transport(serve), rate_hz=1000.0, telemetry_timeout_s=2.0,
                              exchange_timeout_s=1.0) as drv:
             counts = run_counts(drv, torque_profile(400))
@@ -201,8 +201,8 @@ STOPPED_HOST = textwrap.dedent("""
 
 @pytest.mark.parametrize("sig", [signal.SIGINT, signal.SIGTERM])
 def test_interrupted_host_sends_disable(sig):
-    # a 10 s watchdog: if the amplifier is torque-free soon after, DISABLE did it
-    with SimAmp("--serve", "serial", "--watchdog-ms", "10000") as amp:
+    # a 1 s watchdog: if the amplifier is DISABLED (not faulted) soon after, DISABLE did it
+    with SimAmp("--serve", "serial", "--watchdog-ms", "1000") as amp:
         host = subprocess.Popen([sys.executable, "-c", STOPPED_HOST, amp.address], cwd=ROOT,
                                 stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
         try:
@@ -225,7 +225,7 @@ def test_interrupted_host_sends_disable(sig):
 
 
 def test_realtime_amplifier_runs_on_the_wall_clock():
-    with SimAmp("--serve", "serial", "--time-mode", "realtime", "--watchdog-ms", "5000") as amp:
+    with SimAmp("--serve", "serial", "--time-mode", "realtime", "--watchdog-ms", "1000") as amp:
         with AmplifierDriver(amp.transport("serial"), rate_hz=1000.0, telemetry_timeout_s=2.0,
                              exchange_timeout_s=1.0) as drv:
             drv.connect()
@@ -244,7 +244,7 @@ def test_realtime_amplifier_runs_on_the_wall_clock():
 
 def test_injected_faults_over_a_real_link_are_survived_and_counted():
     inject = "drop=0.05,corrupt=0.05,duplicate=0.05,seed=3"
-    with SimAmp("--serve", "serial", "--watchdog-ms", "5000", "--inject", inject) as amp:
+    with SimAmp("--serve", "serial", "--watchdog-ms", "1000", "--inject", inject) as amp:
         t = amp.transport("serial")
         with AmplifierDriver(t, rate_hz=1000.0, telemetry_timeout_s=2.0,
                              exchange_timeout_s=0.005, reply_timeout_s=0.05) as drv:
@@ -259,7 +259,7 @@ def test_injected_faults_over_a_real_link_are_survived_and_counted():
 
 
 def test_injected_delay_shows_in_the_round_trip():
-    with SimAmp("--serve", "socketcand", "--watchdog-ms", "5000", "--inject", "delay_ms=3") as amp:
+    with SimAmp("--serve", "socketcand", "--watchdog-ms", "1000", "--inject", "delay_ms=3") as amp:
         with AmplifierDriver(amp.transport("socketcand"), rate_hz=1000.0,
                              telemetry_timeout_s=2.0, exchange_timeout_s=1.0) as drv:
             drv.connect()
@@ -293,7 +293,7 @@ def test_amplifier_that_stops_answering_is_detected_and_left_torque_free():
 
 
 def test_sim_amp_stops_cleanly_on_sigterm_while_enabled():
-    with SimAmp("--serve", "serial", "--watchdog-ms", "5000") as amp:
+    with SimAmp("--serve", "serial", "--watchdog-ms", "1000") as amp:
         with AmplifierDriver(amp.transport("serial"), rate_hz=1000.0, telemetry_timeout_s=2.0,
                              exchange_timeout_s=1.0) as drv:
             drv.connect()
@@ -356,6 +356,12 @@ def test_sim_amp_cli_errors_and_self_test():
                        timeout=60)
     assert (r.returncode, r.stdout) == (2, ""), r.stderr
     assert r.stderr.startswith("error: --inject: unknown key 'bogus' (known: corrupt, "), r.stderr
+    r = subprocess.run([sys.executable, "-m", "tools.main", "sim-amp", "--serve", "serial",
+                        "--watchdog-ms", "0.05"], cwd=ROOT, capture_output=True, text=True,
+                       timeout=60)
+    assert (r.returncode, r.stderr) == (2, (
+        "error: --watchdog-ms: must be 0 (default: max(3 periods, 5 ms)) or within the "
+        "protocol's 0.1 .. 1000 ms, got 0.05\n"))
     r = subprocess.run([sys.executable, "-m", "tools.main", "sim-amp", "--serve", "virtual",
                         "--self-test-cycles", "500"], cwd=ROOT, capture_output=True, text=True,
                        timeout=60)
@@ -378,7 +384,7 @@ def _vcan0_missing() -> str:
 @pytest.mark.skipif(bool(_vcan0_missing()), reason=_vcan0_missing() or "vcan0 present")
 def test_vcan0_end_to_end(reference_counts):
     with SimAmp("--serve", "can", "--interface", "socketcan", "--channel", "vcan0",
-                "--watchdog-ms", "5000", "--seed", "4") as amp:
+                "--watchdog-ms", "1000", "--seed", "4") as amp:
         t = CanTransport(1, interface="socketcan", channel="vcan0")
         with AmplifierDriver(t, rate_hz=1000.0, telemetry_timeout_s=2.0) as drv:
             assert run_counts(drv, torque_profile(400)) == reference_counts

@@ -63,7 +63,7 @@ def _hil_run(drv: AmplifierDriver, ctrl: Controller, truth=None) -> dict[str, np
 
 def _amp_config() -> AmplifierConfig:
     # the direct simulation has no watchdog: a long one here keeps VM stalls from tripping it
-    return AmplifierConfig(rate_hz=RATE_HZ, watchdog_timeout_s=5.0)
+    return AmplifierConfig(rate_hz=RATE_HZ, watchdog_timeout_s=1.0)
 
 
 @pytest.mark.timeout(120)
@@ -96,7 +96,7 @@ def test_lockstep_trial_over_socketcand_process_matches_direct_simulation():
     ctrl, _, _ = _controller(ControlMode.POSITION)
     proc = subprocess.Popen(
         [sys.executable, "-m", "tools.main", "sim-amp", "--serve", "socketcand",
-         "--watchdog-ms", "5000", "--seed", str(SEED), "--sample", SAMPLE,
+         "--watchdog-ms", "1000", "--seed", str(SEED), "--sample", SAMPLE,
          "--rate-hz", str(RATE_HZ)],
         cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.DEVNULL, text=True)
     try:

@@ -81,6 +81,10 @@ def _amplifier(args: argparse.Namespace):  # -> SimulatedAmplifier
     if args.time_mode is not None:
         update["time_mode"] = args.time_mode
     if args.watchdog_ms is not None:
+        if not (args.watchdog_ms == 0 or 0.1 <= args.watchdog_ms <= 1000):
+            raise UsageError(
+                "--watchdog-ms: must be 0 (default: max(3 periods, 5 ms)) or within the "
+                f"protocol's 0.1 .. 1000 ms, got {args.watchdog_ms:g}")
         update["watchdog_timeout_s"] = args.watchdog_ms * 1e-3
     if args.torque_limit_nm is not None:
         update["torque_limit_nm"] = args.torque_limit_nm

@@ -11,7 +11,7 @@ from __future__ import annotations
 from pathlib import Path
 from typing import Annotated, Literal
 
-from pydantic import Field
+from pydantic import Field, field_validator
 
 from hil.config import CONFIG_DIR, StrictModel, load
 
@@ -34,9 +34,11 @@ class AmplifierConfig(StrictModel):
     # Joint-side position window: leaving it while enabled faults (POSITION_LIMIT).
     position_min_rad: Annotated[float, Field(ge=-10, le=10)] = -0.5
     position_max_rad: Annotated[float, Field(ge=-10, le=10)] = 2.0
-    # 0 selects the default max(3 periods, 5 ms).
-    watchdog_timeout_s: Annotated[float, Field(ge=0, le=10)] = 0.0
-    heartbeat_hz: Annotated[float, Field(gt=0, le=1000)] = 10.0
+    # 0 selects the default max(3 periods, 5 ms); else within the protocol's parameter
+    # range watchdog_timeout_us 100 us .. 1 s.
+    watchdog_timeout_s: Annotated[float, Field(ge=0, le=1.0)] = 0.0
+    # heartbeat_period_ms 1 .. 10000 ms
+    heartbeat_hz: Annotated[float, Field(ge=0.1, le=1000)] = 10.0
     serial_number: Annotated[int, Field(ge=0, le=0xFFFFFFFF)] = 0x5117A3D0
     firmware_version: str = "sim-1.0.0"
 
@@ -44,10 +46,17 @@ class AmplifierConfig(StrictModel):
     def period_s(self) -> float:
         return 1.0 / self.rate_hz
 
+    @field_validator("watchdog_timeout_s")
+    @classmethod
+    def _watchdog_in_protocol_range(cls, v: float) -> float:
+        if 0 < v < 1e-4:
+            raise ValueError("must be 0 (default) or >= 0.0001 (the protocol's 100 us minimum)")
+        return v
+
     def effective_watchdog_s(self) -> float:
         if self.watchdog_timeout_s > 0:
             return self.watchdog_timeout_s
-        return default_watchdog_s(self.period_s)
+        return min(default_watchdog_s(self.period_s), 1.0)
 
 
 def default_watchdog_s(period_s: float) -> float:
