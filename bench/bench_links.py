@@ -11,6 +11,9 @@ Targets (issue 5): in-process virtual >= 20 000 cycles/s; cross-process >= 5 000
 
     .venv/bin/python bench/bench_links.py                 # all links, 20 000 cycles each
     .venv/bin/python bench/bench_links.py --cycles 5000 --links virtual,serial
+    .venv/bin/python bench/bench_links.py --host-spin-us 300   # host polls before sleeping
+
+``--amp-spin-us`` is passed to ``hil sim-amp --spin-us`` (its default: 300).
 
 The garbage collector is frozen and disabled during each measured loop, as the
 runtime does in its hot path. Figures on a shared 2-core VM are noisy; the tails
@@ -82,22 +85,24 @@ def run_virtual(cycles: int) -> tuple[np.ndarray, float]:
         return closed_loop(drv, cycles)
 
 
-def run_process(serve: str, cycles: int) -> tuple[np.ndarray, float]:
+def run_process(serve: str, cycles: int, host_spin_us: float,
+                amp_spin_us: float) -> tuple[np.ndarray, float]:
     proc = subprocess.Popen(
         [sys.executable, "-m", "tools.main", "sim-amp", "--serve", serve,
-         "--watchdog-ms", "1000", "--rate-hz", str(RATE_HZ)],
+         "--watchdog-ms", "1000", "--rate-hz", str(RATE_HZ), "--spin-us", str(amp_spin_us)],
         cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.DEVNULL, text=True)
     try:
         addr = proc.stdout.readline().strip()
         if serve == "slcan":
             t = CanTransport(1, interface="slcan", channel=addr, bitrate=1_000_000,
-                             options={"sleep_after_open": 0.0})
+                             options={"sleep_after_open": 0.0}, spin_s=host_spin_us * 1e-6)
         elif serve == "socketcand":
             host, port = addr.split(":")
             t = CanTransport(1, interface="socketcand", channel="can0",
-                             options={"host": host, "port": int(port), "tcp_tune": True})
+                             options={"host": host, "port": int(port), "tcp_tune": True},
+                             spin_s=host_spin_us * 1e-6)
         else:
-            t = SerialTransport(1, url=addr)
+            t = SerialTransport(1, url=addr, spin_s=host_spin_us * 1e-6)
         # lockstep runs faster than the nominal period: judge the link on a generous timeout
         with AmplifierDriver(t, rate_hz=RATE_HZ, telemetry_timeout_s=2.0,
                              exchange_timeout_s=1.0) as drv:
@@ -112,16 +117,21 @@ def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--cycles", type=int, default=20_000)
     ap.add_argument("--links", default=",".join(LINKS))
+    ap.add_argument("--host-spin-us", type=float, default=0.0,
+                    help="host transports poll this long before sleeping [us]")
+    ap.add_argument("--amp-spin-us", type=float, default=300.0,
+                    help="hil sim-amp --spin-us [us]")
     args = ap.parse_args()
     links = [x.strip() for x in args.links.split(",") if x.strip()]
     print(f"{'link':<12} {'p50 us':>8} {'p99 us':>8} {'max us':>9} {'cycles/s':>9} "
           f"{'target':>7}  (lockstep, position controller + plant, {args.cycles} cycles, "
-          f"{os.cpu_count()} CPUs)")
+          f"{os.cpu_count()} CPUs, spin: host {args.host_spin_us:g} us, "
+          f"sim-amp {args.amp_spin_us:g} us)")
     for link in links:
         if link == "virtual":
             rtt, total = run_virtual(args.cycles)
         else:
-            rtt, total = run_process(link, args.cycles)
+            rtt, total = run_process(link, args.cycles, args.host_spin_us, args.amp_spin_us)
         us = rtt / 1e3
         rate = args.cycles / total
         ok = "ok" if rate >= TARGET[link] else "MISS"

@@ -51,7 +51,7 @@ class SimAmp:
         self.stderr = ""
 
     def transport(self, serve: str, **kw) -> CanTransport | SerialTransport:
-        if serve == "slcan":
+        if serve in ("slcan", "slcan-tcp"):
             return CanTransport(1, interface="slcan", channel=self.address, bitrate=1_000_000,
                                 options={"sleep_after_open": 0.0})
         if serve == "socketcand":
@@ -108,9 +108,12 @@ def reference_counts() -> list[int]:
     return counts
 
 
-@pytest.mark.parametrize("serve", ["slcan", "socketcand", "serial"])
+@pytest.mark.parametrize("serve", ["slcan", "slcan-tcp", "socketcand", "serial"])
 def test_same_commands_same_counts_over_every_transport(serve, reference_counts):
-    with SimAmp("--serve", serve, "--watchdog-ms", "1000", "--seed", "4") as amp:
+    args = ["--serve", "slcan", "--slcan-tcp"] if serve == "slcan-tcp" else ["--serve", serve]
+    with SimAmp(*args, "--watchdog-ms", "1000", "--seed", "4") as amp:
+        if serve == "slcan-tcp":  # python-can's slcan on a pyserial URL, as for ser2net
+            assert amp.address.startswith("socket://127.0.0.1:")
         with AmplifierDriver(amp.transport(serve), rate_hz=1000.0, telemetry_timeout_s=2.0,
                              exchange_timeout_s=1.0) as drv:
             counts = run_counts(drv, torque_profile(400))

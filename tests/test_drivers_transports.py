@@ -216,3 +216,29 @@ def test_link_from_command_line_flags():
         _flags("--interface", "pcan", "--channel", "PCAN_USBBUS1", "--bitrate", "5000000")
     with pytest.raises(UsageError, match=r"^--can-option 'host' is not KEY=VALUE$"):
         _flags("--interface", "virtual", "--channel", "x", "--can-option", "host")
+
+
+def test_spinning_receive_still_honours_the_timeout():
+    t = SerialTransport(1, url="loop://", spin_s=0.002)
+    try:
+        payload = encode_command(6, 0.25)
+        t.send(MessageType.COMMAND, payload)
+        assert t.recv(0.5) == (MessageType.COMMAND, payload)
+        t0 = time.perf_counter()
+        assert t.recv(0.02) is None
+        assert time.perf_counter() - t0 >= 0.02  # spun 2 ms, then slept the rest
+        assert t.recv(0.0) is None
+    finally:
+        t.close()
+    assert load_link("socketcand").spin_us == 300.0
+    peer = can.Bus(interface="virtual", channel="spin-test")
+    c = CanTransport(1, interface="virtual", channel="spin-test", spin_s=0.001)
+    try:
+        peer.send(can.Message(arbitration_id=(MessageType.TELEMETRY << 5) | 1, data=bytes(8),
+                              is_extended_id=False))
+        assert c.recv(0.5) == (MessageType.TELEMETRY, bytes(8))
+        t0 = time.perf_counter()
+        assert c.recv(0.01) is None and time.perf_counter() - t0 >= 0.01
+    finally:
+        c.close()
+        peer.shutdown()

@@ -43,6 +43,9 @@ def add_subparser(subparsers: Any) -> None:
                    help="socketcand: bus name the client opens (default can0); "
                         "can: python-can channel (e.g. vcan0)")
     p.add_argument("--interface", default="socketcan", help="can: python-can interface")
+    p.add_argument("--slcan-tcp", action="store_true",
+                   help="slcan: serve on 127.0.0.1 (prints socket://HOST:PORT, a pyserial URL "
+                        "python-can's slcan opens as its channel) instead of a pty")
     p.add_argument("--bitrate", type=int, default=1_000_000,
                    help="slcan: bitrate of the simulated bus [bit/s] (the host must select it)")
     p.add_argument("--config", default=None, help="amplifier config (default configs/amplifier.toml)")
@@ -61,6 +64,9 @@ def add_subparser(subparsers: Any) -> None:
                    help="announce this protocol major version (test a host against old firmware)")
     p.add_argument("--garbage", action="store_true",
                    help="answer every input with random bytes (a device that is not an amplifier)")
+    p.add_argument("--spin-us", type=float, default=300.0,
+                   help="after answering, poll this long before sleeping [us] (0: sleep at "
+                        "once; a lockstep host's next command then costs an OS wake-up)")
     p.add_argument("--self-test-cycles", type=int, default=2000,
                    help="virtual: lockstep exchanges of the in-process self-test")
     p.set_defaults(func=run)
@@ -137,7 +143,7 @@ def _port(args: argparse.Namespace, node_id: int) -> tuple[Any, str]:
     if args.serve == "slcan":
         from hil.sim.slcan_server import SlcanServer
 
-        port = SlcanServer(node_id, bus_bitrate=args.bitrate)
+        port = SlcanServer(node_id, bus_bitrate=args.bitrate, tcp=args.slcan_tcp)
         if args.garbage:
             return _GarbagePort(port, port.pty.write, args.seed), port.path
         return port, port.path
@@ -230,7 +236,7 @@ def run(args: argparse.Namespace) -> int:
         flush=True,
     )
     try:
-        server.serve_forever(stop=lambda: stopping["flag"])
+        server.serve_forever(stop=lambda: stopping["flag"], spin_s=max(args.spin_us, 0.0) * 1e-6)
     finally:
         port.close()
         print(

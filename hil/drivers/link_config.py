@@ -68,6 +68,9 @@ class LinkConfig(StrictModel):
     telemetry_timeout_periods: Annotated[float, Field(ge=1, le=10_000)] = 3.0
     # Wait for replies to non-cyclic requests (identity, state, parameters).
     reply_timeout_s: Annotated[float, Field(gt=0, le=30)] = 0.5
+    # Poll for a reply this long before sleeping in the OS (0: sleep at once). A few
+    # hundred microseconds save a scheduler wake-up per cycle, at the cost of that CPU.
+    spin_us: Annotated[float, Field(ge=0, le=10_000)] = 0.0
     can: CanLinkConfig | None = None
     serial: SerialLinkConfig | None = None
 

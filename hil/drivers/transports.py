@@ -52,8 +52,11 @@ class Transport:
     kind: str = ""
     description: str = ""
 
-    def __init__(self, node_id: int) -> None:
+    def __init__(self, node_id: int, spin_s: float = 0.0) -> None:
         self.node_id = node_id
+        # receive: poll without blocking for up to this long before sleeping in the OS; a
+        # reply expected within tens of microseconds then skips a scheduler wake-up
+        self.spin_s = float(spin_s)
         self.rx_foreign = 0  # frames for other nodes or other protocols, ignored
         self._closed = False
 
@@ -153,8 +156,9 @@ class CanTransport(Transport):
         config_context: str | None = None,
         options: dict[str, Any] | None = None,
         bus: can.BusABC | None = None,
+        spin_s: float = 0.0,
     ) -> None:
-        super().__init__(node_id)
+        super().__init__(node_id, spin_s)
         self.fd = fd
         self.rx_error_frames = 0
         self._peer: Callable[[], object] | None = None
@@ -251,22 +255,52 @@ class CanTransport(Transport):
             raise DriverError(f"{self.description}: send failed: {exc}") from None
 
     def recv(self, timeout_s: float) -> Received | None:
+        if self._peer is not None:
+            return self._recv_cooperative(timeout_s)
+        bus = self.bus
+        clock = time.perf_counter
+        deadline = clock() + timeout_s
+        spin_end = deadline - timeout_s + self.spin_s if self.spin_s and timeout_s > 0 else 0.0
+        wait = timeout_s
+        while True:
+            try:
+                if spin_end:
+                    msg = bus.recv(0.0)
+                    if msg is None:
+                        if clock() < spin_end:
+                            continue
+                        spin_end = 0.0
+                        wait = deadline - clock()
+                        msg = bus.recv(wait) if wait > 0.0 else None
+                else:
+                    msg = bus.recv(wait)
+            except (can.CanError, OSError, ValueError, IndexError) as exc:
+                # python-can's ASCII backends raise ValueError on line noise
+                raise DriverError(
+                    f"{self.description}: receive failed ({type(exc).__name__}: {exc}): "
+                    "the adapter sends what is not CAN frames"
+                ) from None
+            if msg is None:
+                return None
+            if msg.is_error_frame:
+                self.rx_error_frames += 1
+            else:
+                t = self._rx_types.get(msg.arbitration_id)
+                if t is not None:
+                    return t, bytes(msg.data)
+                self.rx_foreign += 1
+            wait = deadline - clock()  # not ours: wait only what is left
+            if wait < 0.0:
+                wait = 0.0
+
+    def _recv_cooperative(self, timeout_s: float) -> Received | None:
+        """The in-process amplifier runs in this thread: pump it, then look."""
         bus = self.bus
         peer = self._peer
         deadline = 0.0
         while True:
-            if peer is not None:
-                peer()
-                msg = bus.recv(0.0)
-            else:
-                try:
-                    msg = bus.recv(timeout_s)
-                except (can.CanError, OSError, ValueError, IndexError) as exc:
-                    # python-can's ASCII backends raise ValueError on line noise
-                    raise DriverError(
-                        f"{self.description}: receive failed ({type(exc).__name__}: {exc}): "
-                        "the adapter sends what is not CAN frames"
-                    ) from None
+            peer()  # type: ignore[misc]
+            msg = bus.recv(0.0)
             if msg is not None:
                 if msg.is_error_frame:
                     self.rx_error_frames += 1
@@ -276,7 +310,7 @@ class CanTransport(Transport):
                         return t, bytes(msg.data)
                     self.rx_foreign += 1
                 continue
-            if peer is None or timeout_s <= 0.0:
+            if timeout_s <= 0.0:
                 return None
             now = time.perf_counter()
             if deadline == 0.0:
@@ -312,8 +346,9 @@ class SerialTransport(Transport):
         baudrate: int = 3_000_000,
         low_latency: bool = True,
         port: serial.SerialBase | None = None,
+        spin_s: float = 0.0,
     ) -> None:
-        super().__init__(node_id)
+        super().__init__(node_id, spin_s)
         self.url = url
         self.description = f"serial {url}"
         if port is None:
@@ -365,26 +400,30 @@ class SerialTransport(Transport):
 
     def recv(self, timeout_s: float) -> Received | None:
         pending = self._pending
-        deadline = 0.0
+        clock = time.perf_counter
+        start = clock()
+        deadline = start + timeout_s
+        spin_end = start + min(self.spin_s, timeout_s) if self.spin_s else 0.0
         while True:
             while pending:
                 t, node, payload = pending.popleft()
                 if node == self.node_id:
                     return t, payload
                 self.rx_foreign += 1
-            now = time.perf_counter()
-            if deadline == 0.0:
-                deadline = now + timeout_s
-                wait = timeout_s
-            else:
-                wait = deadline - now
-                if wait <= 0.0:
+            now = clock()
+            wait = deadline - now
+            if now < spin_end:
+                wait = 0.0  # spinning: poll
+            elif wait <= 0.0:
+                # time is up: take what has already arrived, then give up
+                data = self._read_some(0.0)
+                if not data:
                     return None
+                pending.extend(self._deframer.feed(data))
+                continue
             data = self._read_some(wait)
             if data:
                 pending.extend(self._deframer.feed(data))
-            elif wait <= 0.0:
-                return None
 
     def _io_error(self, what: str, exc: Exception) -> DriverError:
         if getattr(exc, "errno", None) == errno.EIO:
@@ -414,6 +453,7 @@ class SerialTransport(Transport):
 
 def open_transport(link: LinkConfig) -> Transport:
     """Open the transport a validated link config describes."""
+    spin_s = link.spin_us * 1e-6
     if link.kind == "can":
         c: CanLinkConfig = link.can  # type: ignore[assignment]
         return CanTransport(
@@ -425,7 +465,9 @@ def open_transport(link: LinkConfig) -> Transport:
             data_bitrate=c.data_bitrate,
             config_context=c.config_context,
             options=dict(c.options),
+            spin_s=spin_s,
         )
     s: SerialLinkConfig = link.serial  # type: ignore[assignment]
-    return SerialTransport(link.node_id, url=s.url, baudrate=s.baudrate, low_latency=s.low_latency)
+    return SerialTransport(link.node_id, url=s.url, baudrate=s.baudrate, low_latency=s.low_latency,
+                           spin_s=spin_s)
 

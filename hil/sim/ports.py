@@ -21,6 +21,7 @@ from __future__ import annotations
 
 import os
 import select
+import socket
 import threading
 import time
 import tty
@@ -173,6 +174,71 @@ class PtyPair:
                 pass
 
 
+class TcpStream:
+    """A byte stream on 127.0.0.1 with the interface of :class:`PtyPair`: what a network
+    serial adapter (ser2net, an ESP32 bridge) offers, opened by pyserial as
+    ``socket://HOST:PORT``. One client at a time; a new one replaces the old."""
+
+    def __init__(self, host: str = "127.0.0.1", port: int = 0) -> None:
+        self.listener = socket.socket(socket.AF_INET, socket.SOCK_STREAM)
+        self.listener.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)
+        self.listener.bind((host, port))
+        self.listener.listen(2)
+        self.listener.setblocking(False)
+        self.host, self.port = self.listener.getsockname()[:2]
+        self.path = f"socket://{self.host}:{self.port}"
+        self.client: socket.socket | None = None
+        self.overflowed = 0
+
+    @property
+    def master_fd(self) -> int:
+        return (self.client or self.listener).fileno()
+
+    def read(self) -> bytes:
+        try:
+            conn, _ = self.listener.accept()
+        except BlockingIOError:
+            pass
+        else:
+            conn.setsockopt(socket.IPPROTO_TCP, socket.TCP_NODELAY, 1)
+            conn.setblocking(False)
+            if self.client is not None:
+                self.client.close()
+            self.client = conn
+        if self.client is None:
+            return b""
+        try:
+            data = self.client.recv(65536)
+        except BlockingIOError:
+            return b""
+        except OSError:
+            data = b""
+        if not data:
+            self.client.close()
+            self.client = None
+        return data
+
+    def write(self, data: bytes) -> None:
+        if self.client is None:
+            self.overflowed += len(data)
+            return
+        try:
+            self.client.sendall(data)
+        except BlockingIOError:
+            self.overflowed += len(data)
+        except OSError:
+            self.client.close()
+            self.client = None
+
+    def close(self) -> None:
+        for s in (self.client, self.listener):
+            if s is not None:
+                try:
+                    s.close()
+                except OSError:
+                    pass
+
+
 class AmpServer:
     """Serve one simulated amplifier on one port."""
 
@@ -183,14 +249,16 @@ class AmpServer:
         self._thread: threading.Thread | None = None
         self.error: BaseException | None = None
 
-    def pump(self, max_frames: int = 0) -> None:
-        """One non-blocking pass: deliver input, run time-driven work, send output."""
+    def pump(self, max_frames: int = 0) -> int:
+        """One non-blocking pass: deliver input, run time-driven work, send output.
+        Returns the number of frames delivered."""
         amp = self.amp
         now = amp.clock()
         # time-driven work first: in real time the plant is brought up to now before
         # a command arriving now is sampled; a command later than the watchdog is late
         amp.poll(now)
-        for t, payload in self.port.read_frames(max_frames):
+        frames = self.port.read_frames(max_frames)
+        for t, payload in frames:
             amp.handle(t, payload, now)
         out = amp.outbox
         if out:
@@ -201,14 +269,26 @@ class AmpServer:
                     self.port.write_corrupt(t, payload)
                 else:
                     write(t, payload)
+        return len(frames)
 
-    def serve_forever(self, stop: Callable[[], bool] | None = None) -> None:
-        """Pump until ``stop()`` is true or :meth:`stop` is called; torque off on exit."""
+    def serve_forever(
+        self, stop: Callable[[], bool] | None = None, spin_s: float = 0.0
+    ) -> None:
+        """Pump until ``stop()`` is true or :meth:`stop` is called; torque off on exit.
+
+        ``spin_s``: after answering frames, keep polling this long before sleeping in
+        the OS (a lockstep host sends its next command within microseconds).
+        """
         should_stop = stop or self._stop.is_set
         amp = self.amp
+        clock = time.perf_counter
         try:
             while not should_stop():
-                self.pump()
+                if self.pump() and spin_s:
+                    end = clock() + spin_s
+                    while clock() < end:
+                        if self.pump():
+                            end = clock() + spin_s
                 now = amp.clock()
                 # wake for input, or for the next watchdog / heartbeat / step deadline
                 self.port.wait(min(amp.next_deadline(now) - now, 0.05))

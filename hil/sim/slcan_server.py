@@ -27,7 +27,7 @@ flags report bus errors.
 from __future__ import annotations
 
 from firmware_protocol.enums import MessageType
-from hil.sim.ports import CanIdMap, DevicePort, Frame, PtyPair
+from hil.sim.ports import CanIdMap, DevicePort, Frame, PtyPair, TcpStream
 
 BITRATE_CODES = {
     "S0": 10_000,
@@ -49,8 +49,9 @@ ERROR = b"\a"
 class SlcanServer(DevicePort):
     """Serve SLCAN on the master side of a pty; ``path`` is what the host opens."""
 
-    def __init__(self, node_id: int = 1, bus_bitrate: int = 1_000_000) -> None:
-        self.pty = PtyPair()
+    def __init__(self, node_id: int = 1, bus_bitrate: int = 1_000_000, tcp: bool = False) -> None:
+        # a pty by default (a USB adapter's /dev/ttyACM0); tcp: socket://127.0.0.1:PORT
+        self.pty: PtyPair | TcpStream = TcpStream() if tcp else PtyPair()
         self.path = self.pty.path
         self.description = f"slcan adapter on {self.path}"
         self.bus_bitrate = bus_bitrate
