@@ -13,7 +13,7 @@ Targets (issue 5): in-process virtual >= 20 000 cycles/s; cross-process >= 5 000
     .venv/bin/python bench/bench_links.py --cycles 5000 --links virtual,serial
     .venv/bin/python bench/bench_links.py --host-spin-us 300   # host polls before sleeping
 
-``--amp-spin-us`` is passed to ``hil sim-amp --spin-us`` (its default: 300).
+``--amp-spin-us`` is passed to ``hil sim-amp --spin-us`` (its lockstep default: 300).
 
 The garbage collector is frozen and disabled during each measured loop, as the
 runtime does in its hot path. Figures on a shared 2-core VM are noisy; the tails

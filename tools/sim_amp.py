@@ -64,9 +64,10 @@ def add_subparser(subparsers: Any) -> None:
                    help="announce this protocol major version (test a host against old firmware)")
     p.add_argument("--garbage", action="store_true",
                    help="answer every input with random bytes (a device that is not an amplifier)")
-    p.add_argument("--spin-us", type=float, default=300.0,
-                   help="after answering, poll this long before sleeping [us] (0: sleep at "
-                        "once; a lockstep host's next command then costs an OS wake-up)")
+    p.add_argument("--spin-us", type=float, default=None,
+                   help="after answering, poll this long before sleeping [us]; default 300 in "
+                        "lockstep (the host's next command follows within microseconds), 0 in "
+                        "realtime (it comes a period later: spinning would only take CPU)")
     p.add_argument("--self-test-cycles", type=int, default=2000,
                    help="virtual: lockstep exchanges of the in-process self-test")
     p.set_defaults(func=run)
@@ -235,8 +236,10 @@ def run(args: argparse.Namespace) -> int:
         file=sys.stderr,
         flush=True,
     )
+    spin_us = args.spin_us if args.spin_us is not None else (
+        300.0 if amp.time_mode == "lockstep" else 0.0)
     try:
-        server.serve_forever(stop=lambda: stopping["flag"], spin_s=max(args.spin_us, 0.0) * 1e-6)
+        server.serve_forever(stop=lambda: stopping["flag"], spin_s=max(spin_us, 0.0) * 1e-6)
     finally:
         port.close()
         print(
