@@ -29,6 +29,15 @@ class StrictModel(BaseModel):
     model_config = ConfigDict(extra="forbid", strict=False, frozen=True)
 
 
+def _constraints(field: Any) -> list[Any]:
+    """The field's constraint objects, including those inside ``Annotated[T, Field(...)] | None``."""
+    found = list(field.metadata)
+    for arg in getattr(field.annotation, "__args__", ()):
+        for meta in getattr(arg, "__metadata__", ()):
+            found.extend(getattr(meta, "metadata", [meta]))
+    return found
+
+
 def _field_range(model: type[BaseModel], loc: tuple[Any, ...]) -> str:
     """Describe the constraints on the field at ``loc`` ("> 0 and <= 1e+07"), or ''."""
     current: Any = model
@@ -52,7 +61,7 @@ def _field_range(model: type[BaseModel], loc: tuple[Any, ...]) -> str:
     if field is None:
         return ""
     parts = []
-    for meta in field.metadata:
+    for meta in _constraints(field):
         for attr, sym in (("gt", ">"), ("ge", ">="), ("lt", "<"), ("le", "<=")):
             if isinstance(meta, getattr(annotated_types, attr.capitalize())):
                 parts.append(f"{sym} {getattr(meta, attr):g}")
@@ -77,7 +86,9 @@ def format_validation_error(path: str | Path, model: type[BaseModel], err: Valid
         else:
             rng = _field_range(model, e["loc"])
             numeric = kind in ("float_parsing", "float_type", "int_parsing", "int_type", "int_from_float")
-            if rng and not rng.startswith("of type"):
+            if kind == "value_error":  # a validator's own sentence says more than the range
+                what = e["msg"].removeprefix("Value error, ")
+            elif rng and not rng.startswith("of type"):
                 what = f"must be {'a number ' if numeric else ''}{rng}"
             else:
                 what = e["msg"][0].lower() + e["msg"][1:]

@@ -36,7 +36,7 @@ def test_link_config_errors_name_file_key_and_range(tmp_path):
     with pytest.raises(ConfigError) as e:
         load_link(p)
     assert str(e.value) == (
-        f"{p}: key 'can.bitrate': input should be less than or equal to 1000000, got 2000000")
+        f"{p}: key 'can.bitrate': must be > 0 and <= 1e+06, got 2000000")
     p.write_text('kind = "serial"\n')
     with pytest.raises(ConfigError) as e:
         load_link(p)
@@ -212,7 +212,7 @@ def test_link_from_command_line_flags():
         "serial", "socket://127.0.0.1:5000", 1_000_000, 3)
     with pytest.raises(UsageError, match=r"^--bitrate: CAN flags do not apply to a serial link$"):
         _flags("--link", "serial-pty", "--bitrate", "500000")
-    with pytest.raises(ConfigError, match=r"^command line: key 'can.bitrate': input should be less"):
+    with pytest.raises(ConfigError, match=r"^command line: key 'can.bitrate': must be > 0 and <= 1e\+06"):
         _flags("--interface", "pcan", "--channel", "PCAN_USBBUS1", "--bitrate", "5000000")
     with pytest.raises(UsageError, match=r"^--can-option 'host' is not KEY=VALUE$"):
         _flags("--interface", "virtual", "--channel", "x", "--can-option", "host")

@@ -420,35 +420,26 @@ class BenchRun:
             sq[2] += 1.0
             if not fresh:
                 sq[3] += 1.0
+            # the tick's record: its row of the kept log, or the one-row scratch log
+            row = i if keep else 0
+            rf = log_f[row]
+            rf[:n_out] = out_f
+            rf[R.F_LATENESS] = sched.lateness_ns * 1e-3
+            rf[R.F_TAU_SENT] = sent
+            rf[R.F_TAU_MEAS] = tel.joint_torque_nm
+            ri = log_i[row]
+            ri[R.I_TICK] = i
+            ri[R.I_SEQ] = seq
+            ri[R.I_COUNT] = tel.encoder_count
+            ri[R.I_STATUS] = tel.status
+            ri[R.I_FRESH] = fresh
+            ri[R.I_STOP] = code
             if ring is not None:
                 s = slot_of()
                 if s >= 0:
-                    rf = ring_f[s]
-                    rf[:n_out] = out_f
-                    rf[R.F_LATENESS] = sched.lateness_ns * 1e-3
-                    rf[R.F_TAU_SENT] = sent
-                    rf[R.F_TAU_MEAS] = tel.joint_torque_nm
-                    ri = ring_i[s]
-                    ri[R.I_TICK] = i
-                    ri[R.I_SEQ] = seq
-                    ri[R.I_COUNT] = tel.encoder_count
-                    ri[R.I_STATUS] = tel.status
-                    ri[R.I_FRESH] = fresh
-                    ri[R.I_STOP] = code
+                    ring_f[s] = rf
+                    ring_i[s] = ri
                     commit()
-            if keep:
-                rf = log_f[i]
-                rf[:n_out] = out_f
-                rf[R.F_LATENESS] = sched.lateness_ns * 1e-3
-                rf[R.F_TAU_SENT] = sent
-                rf[R.F_TAU_MEAS] = tel.joint_torque_nm
-                ri = log_i[i]
-                ri[R.I_TICK] = i
-                ri[R.I_SEQ] = seq
-                ri[R.I_COUNT] = tel.encoder_count
-                ri[R.I_STATUS] = tel.status
-                ri[R.I_FRESH] = fresh
-                ri[R.I_STOP] = code
             lap(2)
             return code == 0
 
