@@ -185,14 +185,7 @@ def _run(bench, ctrl: Controller, writer: JobWriter, spec: BenchSpec, quantity: 
 
 def _summary(log: np.ndarray, writer: JobWriter, quantity: str) -> dict:
     # exactly the columns the file holds, so `hil report` recomputes the same figure
-    full = np.zeros(len(log), writer.dtype)
-    for name in log.dtype.names:
-        if name in writer.dtype.names:
-            full[name] = log[name]
-    idx = np.clip(np.rint(log["t_s"] * writer.rate_hz).astype(np.int64), 0,
-                  len(writer.ref_x) - 1)
-    full["ref_position_rad"] = writer.ref_x[idx]
-    full["ref_force_nm"] = writer.ref_f[idx]
+    full = writer.with_reference(log)
     return rmse_summary(full, quantity) if len(full) else {}
 
 

@@ -37,9 +37,12 @@ class JobWriter(RunWriter):
     def write_block(self, records: np.ndarray) -> None:
         if self.progress is not None:
             self.progress.update(records)
+        super().write_block(self.with_reference(records))
+
+    def with_reference(self, records: np.ndarray) -> np.ndarray:
+        """``records`` in the file's layout: its columns plus the reference command at each t_s."""
         if records.dtype == self.dtype:
-            super().write_block(records)
-            return
+            return records
         out = np.zeros(len(records), self.dtype)
         for name in records.dtype.names:
             if name in self.dtype.names:
@@ -48,7 +51,7 @@ class JobWriter(RunWriter):
                       len(self.ref_x) - 1)
         out["ref_position_rad"] = self.ref_x[idx]
         out["ref_force_nm"] = self.ref_f[idx]
-        super().write_block(out)
+        return out
 
     def close(self, stop_reason: str, summary: dict | None = None) -> None:
         if self.progress is not None:
