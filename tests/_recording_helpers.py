@@ -23,3 +23,33 @@ def make_samples(n: int, rate_hz: float = 1000.0, seed: int = 1) -> np.ndarray:
     a["est_ok"] = rng.uniform(size=n) > 0.5
     a["late_us"] = rng.exponential(5.0, n).astype("f4")
     return a
+
+
+def sigkill_once_recorded(proc, path, n_samples: int, *, timeout_s: float, then_s: float) -> int:
+    """Wait until ``path`` holds ``n_samples`` (numba may compile first), sleep ``then_s``
+    (to land between flushes), SIGKILL ``proc``; returns the kill time (time_ns)."""
+    import os
+    import signal
+    import time
+    import warnings
+
+    from hil.recording import read_recording
+
+    deadline = time.monotonic() + timeout_s
+    n = 0
+    while n < n_samples:
+        assert proc.poll() is None, proc.communicate()
+        assert time.monotonic() < deadline, "capture produced no data"
+        time.sleep(0.1)
+        if path.exists():
+            with warnings.catch_warnings():
+                warnings.simplefilter("ignore")
+                try:
+                    n = read_recording(path).n_samples
+                except Exception:
+                    n = 0  # header not complete yet
+    time.sleep(then_s)
+    killed_at_ns = time.time_ns()
+    os.kill(proc.pid, signal.SIGKILL)
+    assert proc.wait(timeout=10) == -signal.SIGKILL
+    return killed_at_ns

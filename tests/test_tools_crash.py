@@ -3,14 +3,13 @@
 from __future__ import annotations
 
 import os
-import signal
 import subprocess
 import sys
-import time
 import warnings
 from pathlib import Path
 
 import pytest
+from _recording_helpers import sigkill_once_recorded
 
 from hil.recording import read_recording
 
@@ -29,24 +28,8 @@ def test_sigkill_during_capture(tmp_path):
          "--pace", "--rate-hz", str(RATE), "--duration-s", "20", "-o", str(out)],
         cwd=ROOT, env=env, stdout=subprocess.PIPE, stderr=subprocess.PIPE)
     try:
-        # wait until about 1.5 s of data is on disk (numba may compile first)
-        deadline = time.monotonic() + 150
-        n = 0
-        while n < 1.5 * RATE:
-            assert proc.poll() is None, proc.communicate()
-            assert time.monotonic() < deadline, "capture produced no data"
-            time.sleep(0.1)
-            if out.exists():
-                with warnings.catch_warnings():
-                    warnings.simplefilter("ignore")
-                    try:
-                        n = read_recording(out).n_samples
-                    except Exception:
-                        n = 0   # header not complete yet
-        time.sleep(0.37)   # kill at an arbitrary point between flushes
-        killed_at_ns = time.time_ns()
-        os.kill(proc.pid, signal.SIGKILL)
-        assert proc.wait(timeout=10) == -signal.SIGKILL
+        # about 1.5 s of data on disk, then kill at an arbitrary point between flushes
+        killed_at_ns = sigkill_once_recorded(proc, out, int(1.5 * RATE), timeout_s=150, then_s=0.37)
     finally:
         if proc.poll() is None:
             proc.kill()

@@ -5,7 +5,6 @@ from __future__ import annotations
 
 import math
 import os
-import signal
 import subprocess
 import sys
 import time
@@ -15,6 +14,7 @@ from pathlib import Path
 import can
 import numpy as np
 import pytest
+from _recording_helpers import sigkill_once_recorded
 
 from firmware_protocol.can_ids import can_id
 from firmware_protocol.enums import MessageType
@@ -91,23 +91,7 @@ def test_sigkill_of_the_control_process_over_a_link(tmp_path):
          *LINK, "--duration-s", "20", "-o", str(out)],
         cwd=ROOT, env=env, stdout=subprocess.PIPE, stderr=subprocess.PIPE)
     try:
-        deadline = time.monotonic() + 120
-        n = 0
-        while n < 1500:
-            assert proc.poll() is None, proc.communicate()
-            assert time.monotonic() < deadline, "capture produced no data"
-            time.sleep(0.1)
-            if out.exists():
-                with warnings.catch_warnings():
-                    warnings.simplefilter("ignore")
-                    try:
-                        n = read_recording(out).n_samples
-                    except Exception:
-                        n = 0
-        time.sleep(0.3)
-        killed_at_ns = time.time_ns()
-        os.kill(proc.pid, signal.SIGKILL)
-        assert proc.wait(timeout=10) == -signal.SIGKILL
+        killed_at_ns = sigkill_once_recorded(proc, out, 1500, timeout_s=120, then_s=0.3)
     finally:
         if proc.poll() is None:
             proc.kill()
