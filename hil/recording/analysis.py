@@ -19,14 +19,11 @@ from pathlib import Path
 import numpy as np
 
 from hil.errors import RecordingError
+from hil.experiments.trial import rmse
 from hil.recording.reader import Recording
 
 PRIMARY = {"position": ("x_fb_rad", "ref_position_rad", "true_position_rad", "rad"),
            "force": ("f_fb_nm", "ref_force_nm", "true_force_nm", "N m")}
-
-
-def _rmse(a: np.ndarray, b: np.ndarray) -> float:
-    return float(np.sqrt(np.mean((np.asarray(a) - np.asarray(b)) ** 2)))
 
 
 def quantity_of(mode: str) -> str:
@@ -47,15 +44,15 @@ def rmse_summary(log: np.ndarray, quantity: str) -> dict[str, float | str | int]
                                          "n_samples": int(len(log))}
     if len(log) == 0:
         raise RecordingError("recording holds no samples: cannot compute the RMSE")
-    out["rmse_measured"] = _rmse(log[meas], log[ref])
+    out["rmse_measured"] = rmse(log[meas], log[ref])
     if true in names:
-        out["rmse_true"] = _rmse(log[true], log[ref])
+        out["rmse_true"] = rmse(log[true], log[ref])
     if "alpha_a" in names:
         out["alpha_a_mean"] = float(np.mean(log["alpha_a"]))
     return out
 
 
-def stored_rmse(stored: dict | None, quantity: str) -> float | None:
+def storedrmse(stored: dict | None, quantity: str) -> float | None:
     """The measured RMSE a run stored at its end: the tools' key, or the runtime's."""
     if not stored:
         return None
@@ -92,7 +89,7 @@ def report_text(rec: Recording, stats: dict, stored: dict | None) -> str:
                                  if "rmse_true" in stats else ""))
     if "alpha_a_mean" in stats and md.get("mode") == "adaptive":
         lines.append(f"  alpha_A mean {stats['alpha_a_mean']:.4f}")
-    fig = stored_rmse(stored, q)
+    fig = storedrmse(stored, q)
     if fig is not None:
         # the runtime sums squares tick by tick, numpy pairwise: equal to rounding
         same = math.isclose(fig, stats["rmse_measured"], rel_tol=1e-12, abs_tol=1e-15)
