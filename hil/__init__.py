@@ -8,4 +8,9 @@ simulated amplifier), ``drivers`` (transports, amplifier driver), ``runtime``
 paper's Section III harness).
 """
 
+from hil import _numba_cache
+
 __version__ = "0.1.0"
+
+# Before any @njit(cache=True) below is decorated: cache keyed on the package source.
+NUMBA_CACHE_PATH = _numba_cache.configure()
