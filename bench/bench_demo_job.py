@@ -1,4 +1,4 @@
-"""Wall time of the main job as files (hil.recording.demo_job.run_demo, what `hil demo`
+"""Wall time of the main job as files (hil.jobs.demo.run_demo, what `hil demo`
 can run): capture on A and B, replay on C with MRS (A, B) and adaptively, figures.
 
 Run: .venv/bin/python bench/bench_demo_job.py   (figures recorded in docs/recordings.md)
@@ -13,7 +13,7 @@ from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
 
-from hil.recording.demo_job import run_demo  # noqa: E402
+from hil.jobs.demo import run_demo  # noqa: E402
 
 
 def main() -> None:

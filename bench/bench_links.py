@@ -88,7 +88,7 @@ def run_virtual(cycles: int) -> tuple[np.ndarray, float]:
 def run_process(serve: str, cycles: int, host_spin_us: float,
                 amp_spin_us: float) -> tuple[np.ndarray, float]:
     proc = subprocess.Popen(
-        [sys.executable, "-m", "tools.main", "sim-amp", "--serve", serve,
+        [sys.executable, "-m", "hil.sim.serve", "--serve", serve,
          "--watchdog-ms", "1000", "--rate-hz", str(RATE_HZ), "--spin-us", str(amp_spin_us)],
         cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.DEVNULL, text=True)
     try:

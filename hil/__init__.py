@@ -1,6 +1,7 @@
 """Hardware-in-the-loop position/force control of a 1-DOF rotary gripper.
 
-Subpackages: ``control`` (DOB, RFOB, filters, position/force/hybrid control,
+Subpackages: ``jobs`` (capture, replay, zero, demo over either bench), ``recording``
+(MCAP files, bus logs), ``control`` (DOB, RFOB, filters, position/force/hybrid control,
 MRS, excitation), ``estimation`` (sliding-window impedance regression),
 ``adaptation`` (alpha blending of two demonstrations), ``sim`` (plant, samples,
 simulated amplifier), ``drivers`` (transports, amplifier driver), ``runtime``

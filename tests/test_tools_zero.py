@@ -8,9 +8,9 @@ import re
 import numpy as np
 import pytest
 
+from hil.jobs.jobs import BenchSpec, zero
+from hil.jobs.simbench import ZeroSettings
 from hil.recording import read_recording
-from hil.recording.jobs import BenchSpec, zero
-from hil.recording.simbench import ZeroSettings
 from hil.sim.samples import load_samples
 from tools.main import main
 

@@ -19,7 +19,7 @@ The file is MCAP (open it in Foxglove or PlotJuggler); see docs/recordings.md.
 
 
 def add_subparser(subparsers) -> None:
-    from hil.recording.cli import add_bench_args
+    from hil.jobs.options import add_bench_args
 
     p = subparsers.add_parser(
         "capture", help="record a position- or force-control demonstration",
@@ -37,8 +37,8 @@ def add_subparser(subparsers) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
-    from hil.recording.cli import bench_spec, job_file, rate_duration, zero_settings
-    from hil.recording.jobs import capture
+    from hil.jobs.jobs import capture
+    from hil.jobs.options import bench_spec, job_file, rate_duration, zero_settings
 
     jf = job_file(args)
     spec = bench_spec(args, jf)

@@ -14,7 +14,7 @@ import time
 from pathlib import Path
 
 from hil.errors import UsageError
-from hil.recording.demo_job import run_demo
+from hil.jobs.demo import run_demo
 from hil.sim.samples import load_samples
 
 EPILOG = """examples:

@@ -21,7 +21,7 @@ The loop rate is the demonstrations' rate. A and B must share rate, length and m
 
 
 def add_subparser(subparsers) -> None:
-    from hil.recording.cli import add_bench_args
+    from hil.jobs.options import add_bench_args
 
     p = subparsers.add_parser(
         "replay", help="replay demonstrations: MRS (one) or adaptive (two)",
@@ -41,8 +41,8 @@ def add_subparser(subparsers) -> None:
 
 def run(args: argparse.Namespace) -> int:
     from hil.errors import UsageError
-    from hil.recording.cli import bench_spec, job_file, zero_settings
-    from hil.recording.jobs import load_demonstrations, replay
+    from hil.jobs.jobs import load_demonstrations, replay
+    from hil.jobs.options import bench_spec, job_file, zero_settings
     from tools.capture import _print_outcome
 
     jf = job_file(args)

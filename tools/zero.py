@@ -17,7 +17,7 @@ routine first and offset every position by the contact point it finds.
 
 
 def add_subparser(subparsers) -> None:
-    from hil.recording.cli import add_bench_args
+    from hil.jobs.options import add_bench_args
 
     p = subparsers.add_parser(
         "zero", help="find contact and set x = 0 there",
@@ -29,8 +29,8 @@ def add_subparser(subparsers) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
-    from hil.recording.cli import bench_spec, job_file, rate_duration, zero_settings
-    from hil.recording.jobs import zero
+    from hil.jobs.jobs import zero
+    from hil.jobs.options import bench_spec, job_file, rate_duration, zero_settings
 
     jf = job_file(args)
     spec = bench_spec(args, jf)

@@ -1,6 +1,6 @@
 """Start the simulated amplifier as its own process (``hil sim-amp``) for a bench run.
 
-:class:`SimAmpProcess` runs ``python -m tools.main sim-amp --serve ...``, reads the one
+:class:`SimAmpProcess` runs ``python -m hil.sim.serve --serve ...`` (what ``hil sim-amp`` runs), reads the one
 line it prints when ready (a pty path or HOST:PORT) and builds the matching
 :class:`~hil.drivers.link_config.LinkConfig`, so a bench script or a test can do::
 
@@ -49,7 +49,7 @@ class SimAmpProcess:
             raise UsageError(f"serve must be one of {', '.join(SERVES)}, got {serve!r}")
         self.serve = serve
         self.rate_hz = float(rate_hz)
-        args = [sys.executable, "-m", "tools.main", "sim-amp", "--serve", serve,
+        args = [sys.executable, "-m", "hil.sim.serve", "--serve", serve,
                 "--rate-hz", repr(self.rate_hz), "--time-mode", time_mode, "--sample", sample,
                 "--seed", str(seed)]
         if watchdog_ms is not None:

@@ -10,8 +10,8 @@ from __future__ import annotations
 from dataclasses import dataclass
 from pathlib import Path
 
+from hil.jobs.jobs import BenchSpec, JobOutcome, capture, replay
 from hil.recording.analysis import recording_quantity, rmse_summary, write_figures
-from hil.recording.jobs import BenchSpec, JobOutcome, capture, replay
 from hil.recording.reader import read_recording
 
 

@@ -11,8 +11,8 @@ from __future__ import annotations
 
 import numpy as np
 
+from hil.jobs.progress import LiveProgress
 from hil.recording.mcap_writer import RunWriter
-from hil.recording.progress import LiveProgress
 
 REF_FIELDS = [("ref_position_rad", "f8"), ("ref_force_nm", "f8")]
 

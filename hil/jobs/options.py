@@ -26,8 +26,8 @@ from pydantic import Field
 
 from hil.config import StrictModel, load
 from hil.control.config import DEFAULT_GAINS_PATH
-from hil.recording.jobs import SIM_LINK, BenchSpec
-from hil.recording.simbench import ZeroSettings
+from hil.jobs.jobs import SIM_LINK, BenchSpec
+from hil.jobs.simbench import ZeroSettings
 from hil.sim.plant import DEFAULT_MOTOR_PATH
 from hil.sim.samples import DEFAULT_SAMPLES_PATH
 

@@ -21,12 +21,12 @@ from hil.control.commands import paper_force_command, paper_position_command
 from hil.control.config import DEFAULT_GAINS_PATH, GainsConfig, load_gains
 from hil.control.method import OUT_UNITS, Controller, ControlMode
 from hil.errors import RecordingError, UsageError
+from hil.jobs.jobwriter import JobWriter
+from hil.jobs.progress import LiveProgress
+from hil.jobs.simbench import SimDirectBench, ZeroResult, ZeroSettings
 from hil.recording.analysis import recording_quantity, rmse_summary
 from hil.recording.demo import IdenticalDemonstrationsWarning, check_replay_pair, to_demonstration
-from hil.recording.jobwriter import JobWriter
-from hil.recording.progress import LiveProgress
 from hil.recording.reader import Recording, read_recording
-from hil.recording.simbench import SimDirectBench, ZeroResult, ZeroSettings
 from hil.recording.units import infer_units
 from hil.runtime.config import load_safety_config
 from hil.runtime.supervisor import Supervisor
@@ -119,7 +119,7 @@ def _open_bench(spec: BenchSpec, rate_hz: float) -> tuple[SimDirectBench, dict]:
             raise UsageError("--channel/--watchdog-ms: the in-process simulated bench has no "
                              "link and no amplifier; give a --link too")
         return _open_sim(spec, rate_hz)
-    from hil.recording.linkbench import open_link_bench  # needs hil.runtime and hil.drivers
+    from hil.jobs.linkbench import open_link_bench  # needs hil.runtime and hil.drivers
 
     return open_link_bench(spec, rate_hz)
 

@@ -20,8 +20,8 @@ from firmware_protocol.params import ParamId
 from hil.drivers.amplifier import AmplifierDriver, Telemetry
 from hil.drivers.link_config import load_link, resolve_link_path
 from hil.errors import HilError, SafetyTripError, UsageError
+from hil.jobs.simbench import ContactSearch, ZeroResult, ZeroSettings
 from hil.recording.buslog import BusLogger, LoggingBus
-from hil.recording.simbench import ContactSearch, ZeroResult, ZeroSettings
 from hil.runtime import records as R
 from hil.runtime.config import load_scheduler_config
 from hil.runtime.realtime import RealtimeSession

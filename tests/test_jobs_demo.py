@@ -5,9 +5,9 @@ from __future__ import annotations
 import pytest
 
 from hil.drivers.link_config import load_link
+from hil.jobs.demo import run_demo
+from hil.jobs.linkbench import _with_channel
 from hil.recording import read_recording
-from hil.recording.demo_job import run_demo
-from hil.recording.linkbench import _with_channel
 
 
 @pytest.mark.slow
