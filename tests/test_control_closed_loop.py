@@ -59,10 +59,12 @@ def test_position_control_under_10_mrad_on_every_sample_with_faster_dob(gains, p
 
 
 @pytest.mark.parametrize("name", FORCE_SAMPLES)
-def test_force_control_tracks_eq20_under_10_mnm(gains, plant_cfg, samples, name):
+def test_force_control_tracks_eq20_under_3_mnm(gains, plant_cfg, samples, name):
+    # measured at 10 kHz, 10 s: true-force RMSE 0.00095 (balloons) .. 0.00154 N m (wood
+    # blocks), filtered RFOB force 0.00063 .. 0.00094 N m; bounds about 2x the worst
     r = _force_run(gains, plant_cfg, samples[name])
-    assert r.rmse_force_true_nm < 0.01
-    assert r.rmse_force_measured_nm < 0.01
+    assert r.rmse_force_true_nm < 0.003
+    assert r.rmse_force_measured_nm < 0.002
 
 
 @pytest.mark.parametrize("name", list(__import__("hil.sim.samples", fromlist=["x"]).load_samples()))

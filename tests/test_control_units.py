@@ -111,9 +111,13 @@ def test_estimator_recovers_linear_impedance_through_rfob_lag():
     assert statuses[500] == STATUS_WARMING_UP
     assert statuses[-1] == STATUS_OK
     m_e, d_e, k_e, h_e = est.estimate
-    assert k_e == pytest.approx(k, rel=0.01)
-    assert d_e == pytest.approx(d, rel=0.05)
-    assert h_e == pytest.approx(h, abs=0.002)
+    # measured: M +18.9%, D +2.8%, K -3.7e-4 relative, H +4.3e-5 N m (the discrete
+    # derivatives of the filter cascade lag the 50-100 Hz content; np.gradient's x', x''
+    # too); bounds about 2x of that
+    assert m_e == pytest.approx(m, rel=0.4)
+    assert d_e == pytest.approx(d, rel=0.06)
+    assert k_e == pytest.approx(k, rel=1e-3)
+    assert h_e == pytest.approx(h, abs=1e-4)
 
 
 def test_estimator_without_excitation_keeps_last_estimate_and_says_so():

@@ -279,7 +279,12 @@ def test_threaded_realtime_amplifier_with_its_own_clock():
             steps0 = sim.amp.steps
             for _ in range(20):
                 assert drv.exchange(0.0).fresh
-            assert sim.amp.steps >= steps0  # stepped by its own thread on the wall clock
+            # stepped by its own thread on the wall clock (1 kHz): 100 more steps, i.e. 0.1 s
+            # of wall time, with no command sent meanwhile (polled until a deadline)
+            deadline = time.monotonic() + 5.0
+            while sim.amp.steps < steps0 + 100 and time.monotonic() < deadline:
+                time.sleep(0.01)
+            assert sim.amp.steps >= steps0 + 100
         assert sim.amp.state != DeviceState.ENABLED
 
 

@@ -1,5 +1,7 @@
 """One algorithm, two ways to drive it: a closed-loop trial through driver, bus and
-simulated amplifier in lockstep gives the RMSE of the direct simulation (within 1%).
+simulated amplifier in lockstep gives the RMSE of the direct simulation (position
+within 1e-5, force within 1%: the 1 uNm torque resolution of the COMMAND frame is the
+only difference).
 
 The direct run (hil.experiments.trial.run_direct) calls ``controller_tick`` and
 ``plant_step`` in one compiled loop. The HIL run calls the same controller once per
@@ -75,17 +77,22 @@ def test_lockstep_hil_trial_matches_direct_simulation(mode):
     plant = make_gripper(SAMPLE, RATE_HZ, seed=SEED)
     with InProcessAmplifier(plant=plant, config=_amp_config()) as sim, sim.driver() as drv:
         hil = _hil_run(drv, ctrl, truth=plant.truth)
+    # measured: position RMSE relative difference 1.3e-6 (filtered) / 3.2e-6 (truth), force
+    # 3.8e-3; largest trajectory difference 1.3e-4 rad (position) / 3.7e-4 rad (force).
+    # Bounds 2.5-3x of those.
     if mode == ControlMode.POSITION:
         d, h = direct.rmse_position_measured_rad, rmse(hil["x_fb"], cmd)
         assert d > 0.005  # a real tracking error, not a trivially zero one
-        assert h == pytest.approx(d, rel=0.01)
-        assert rmse(hil["x_true"], cmd) == pytest.approx(direct.rmse_position_true_rad, rel=0.01)
+        assert h == pytest.approx(d, rel=1e-5)
+        assert rmse(hil["x_true"], cmd) == pytest.approx(direct.rmse_position_true_rad, rel=1e-5)
+        max_traj_rad = 4e-4
     else:
         d, h = direct.rmse_force_measured_nm, rmse(hil["f_fb"], cmd)
         assert d > 1e-4
         assert h == pytest.approx(d, rel=0.01)
+        max_traj_rad = 1e-3
     # the trajectories themselves agree, not just their RMSE
-    assert np.max(np.abs(hil["x_fb"] - direct.log["x_fb_rad"])) < 2e-3
+    assert np.max(np.abs(hil["x_fb"] - direct.log["x_fb_rad"])) < max_traj_rad
 
 
 @pytest.mark.slow
@@ -110,4 +117,5 @@ def test_lockstep_trial_over_socketcand_process_matches_direct_simulation():
         proc.terminate()
         proc.wait(timeout=10)
         proc.stdout.close()
-    assert rmse(hil["x_fb"], cmd) == pytest.approx(direct.rmse_position_measured_rad, rel=0.01)
+    # the same lockstep run as the in-process one (measured there: 1.3e-6 relative)
+    assert rmse(hil["x_fb"], cmd) == pytest.approx(direct.rmse_position_measured_rad, rel=1e-5)

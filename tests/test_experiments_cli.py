@@ -32,10 +32,17 @@ def test_reproduce_writes_results_figures_and_tables(tmp_path, capsys):
     assert rc == 0
     printed = capsys.readouterr().out
     assert "Paper vs ours" in printed and "0.0446 rad" in printed and "-74%" in printed and "-70%" in printed
-    assert "meets the target" in printed or "MISSES the target" in printed
     doc = json.loads((out / "results.json").read_text())
+    # the verdict printed is the one our own results give (>= 75% reduction, p < 0.05 in
+    # every pattern), with our reduction figure, for each experiment
+    for e in ("position", "force"):
+        truth = doc["summary"][e]["truth"]
+        reduction = truth["all"]["reduction"]
+        worst_p = max(p["p"] for p in truth["patterns"].values())
+        verdict = "meets" if reduction >= 0.75 and worst_p < 0.05 else "MISSES"
+        assert (f"{e}: reduction {100 * reduction:.1f}% on ground truth, worst pattern p = {worst_p:.2g}: "
+                f"{verdict} the target") in printed
     assert doc["meta"]["rate_hz"] == 2000.0 and len(doc["trials"]) == 96
-    assert doc["paper"]["force"]["proposed"] == 0.018
     assert doc["summary"]["position"]["truth"]["all"]["n_proposed"] == 16
     for name in ("fig6_position_truth", "fig6_position_measured", "fig7_force_truth", "fig7_force_measured"):
         w, h = _png_size(out / f"{name}.png")

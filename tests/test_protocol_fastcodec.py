@@ -2,8 +2,6 @@
 
 from __future__ import annotations
 
-import struct
-
 import pytest
 from _protocol_strategies import message_fields
 from hypothesis import given, settings
@@ -130,8 +128,11 @@ def test_decode_errors():
 def test_generated_code_uses_struct_only():
     for src in fastcodec.SOURCES.values():
         assert "construct" not in src and "build(" not in src and "parse(" not in src
-    # The command encoder is a single struct pack of the construct layout.
-    assert struct.Struct("<BiBxx").size == 8
+    # The command encoder's fast path is one struct pack (no per-field packing); its bytes
+    # equal the construct layout's (test_cyclic_api_signatures_and_values, the vectors).
+    src = fastcodec.SOURCES[MessageType.COMMAND]
+    assert src.count("_pack(") == 1 and "return _pack(" in src
+    assert len(fastcodec.encode_command(1, 0.5)) == messages.MESSAGES[MessageType.COMMAND].size == 8
 
 
 @settings(max_examples=2000, deadline=None)

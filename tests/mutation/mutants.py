@@ -1,0 +1,150 @@
+"""The mutants of the mutation check (tests/mutation/check.py): planted bugs the suite must catch.
+
+Each is (name, file, the exact original snippet, its replacement, the tests to run).
+The snippet must occur exactly once in the file: a refactor that moves or rewrites
+it makes the check fail loudly ("update the mutant"), never skip it. ``warm`` runs
+the mutant on a numba cache warmed by the unmutated sources (the cache rule of
+hil/_numba_cache.py); the others get a fresh, empty cache. ``ci`` marks the subset
+run from pytest (tests/test_mutation_check.py) on every CI run.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+
+@dataclass(frozen=True)
+class Mutant:
+    name: str
+    file: str
+    original: str
+    replacement: str
+    tests: tuple[str, ...]
+    why: str
+    warm: bool = False
+    ci: bool = False
+
+
+CLOSED_LOOP = ("tests/test_control_closed_loop.py",)
+EQUATIONS = ("tests/test_method_equations.py",)
+BOUNDS = ("tests/test_limits_boundaries.py",)
+SUPERVISOR = ("tests/test_supervisor.py", "tests/test_limits_boundaries.py")
+SIM_AMP = ("tests/test_sim_amplifier.py", "tests/test_limits_boundaries.py")
+PLANT = ("tests/test_plant_analytic.py",)
+CODEC = ("tests/test_protocol_vectors.py", "tests/test_protocol_messages.py")
+UNITS = ("tests/test_control_units.py",)
+
+LAW = "hil/control/law.py"
+ALPHA = "hil/adaptation/alpha.py"
+EXC = "hil/control/excitation.py"
+EST = "hil/estimation/impedance.py"
+OBS = "hil/control/observers.py"
+METHOD = "hil/control/method.py"
+SUP = "hil/runtime/supervisor.py"
+AMP = "hil/sim/amplifier.py"
+PLANT_PY = "hil/sim/plant.py"
+MSG = "firmware_protocol/messages.py"
+
+MUTANTS: tuple[Mutant, ...] = (
+    # --- the control law: every sign, on a warm cache, seen by the closed-loop tests
+    Mutant("law-velocity-term-sign", LAW, "k_pos * e_rad + k_vel * e_dot_rad_s",
+           "k_pos * e_rad - k_vel * e_dot_rad_s", CLOSED_LOOP, "eq. (2) derivative term", warm=True),
+    Mutant("law-position-term-sign", LAW, "w_pos * jn * (", "-w_pos * jn * (", CLOSED_LOOP,
+           "eq. (2) position term", warm=True),
+    Mutant("law-force-term-sign", LAW, "        + w_for * k_for", "        - w_for * k_for", CLOSED_LOOP,
+           "eq. (3) force term added with the wrong sign", warm=True, ci=True),
+    Mutant("law-force-error-sign", LAW, "(f_cmd_nm - f_fb_nm)", "(f_fb_nm - f_cmd_nm)", CLOSED_LOOP,
+           "eq. (3) force error reversed (the issue's stale-cache case)", warm=True),
+    Mutant("law-dob-sign", LAW, "        + f_dis_nm", "        - f_dis_nm", CLOSED_LOOP,
+           "eq. (2)-(3) disturbance compensation subtracted", warm=True),
+    # --- alpha, eqs. (14)-(18)
+    Mutant("alpha-numerator-d-sign", ALPHA, "k * xb + d * vb + m * ab", "k * xb - d * vb + m * ab",
+           EQUATIONS, "eq. (16) d term (issue: every case had d = 0)", ci=True),
+    Mutant("alpha-numerator-m-sign", ALPHA, "d * vb + m * ab) / den", "d * vb - m * ab) / den",
+           EQUATIONS, "eq. (16) m term (issue: every case had m = 0)"),
+    Mutant("alpha-den-d-sign", ALPHA, "d * (vb - va)", "d * (va - vb)", EQUATIONS, "eq. (18) d term"),
+    Mutant("alpha-den-m-sign", ALPHA, "m * (ab - aa)", "m * (aa - ab)", EQUATIONS, "eq. (18) m term"),
+    Mutant("alpha-upper-clamp-removed", ALPHA, "if alpha > r.alpha_max:", "if False:", EQUATIONS,
+           "issue: only the lower clamp was tested"),
+    Mutant("alpha-lower-clamp-removed", ALPHA, "elif alpha < r.alpha_min:", "elif False:", EQUATIONS,
+           "lower clamp"),
+    Mutant("alpha-den-abs-dropped", ALPHA, "abs(den) < r.den_min", "den < r.den_min", EQUATIONS,
+           "a negative den is not 'small'"),
+    Mutant("alpha-warmup-ignored", ALPHA, "if have_estimate == 0:", "if have_estimate == 2:", EQUATIONS,
+           "alpha_A = 1 while the estimator warms up (Section II-D)"),
+    # --- excitation, eqs. (8)-(9)
+    Mutant("excitation-output-zeroed", EXC, "r.out_nm = r.amplitude_nm * s", "r.out_nm = 0.0 * s",
+           EQUATIONS, "issue: no test saw the excitation at all", ci=True),
+    Mutant("excitation-window-not-downdated", EXC, "r.sum_nm -= ring[r.idx]", "r.sum_nm -= 0.0",
+           EQUATIONS, "eq. (8) mean over the last window, not since the start"),
+    Mutant("excitation-phase-shifted", EXC, "t = tick * r.period_s", "t = (tick + 1) * r.period_s",
+           EQUATIONS, "eq. (9) sines at t = k T"),
+    Mutant("excitation-frequency-halved", EXC, "2.0 * math.pi * f for f", "math.pi * f for f",
+           EQUATIONS, "eq. (9) 50-100 Hz"),
+    Mutant("excitation-cosine", EXC, "s += math.sin(w * t)", "s += math.cos(w * t)", EQUATIONS,
+           "eq. (9) sines, not cosines"),
+    # --- estimator, eq. (7)
+    Mutant("estimator-downdate-broken", EST, "normal[1, 2] -= q1 * q2", "normal[1, 2] -= q1 * q1",
+           EQUATIONS, "issue: the drift test ended on an exact recompute", ci=True),
+    Mutant("estimator-rhs-downdate-sign", EST, "rhs[2] -= q2 * qy", "rhs[2] += q2 * qy", EQUATIONS,
+           "running sum of the K column's right-hand side"),
+    Mutant("estimator-velocity-regressor-sign", EST, "p1 = g * (r.y1 - r.y2)", "p1 = g * (r.y2 - r.y1)",
+           EQUATIONS, "x'_f of the filter cascade (D column)"),
+    Mutant("estimator-force-unfiltered", EST, "r.ff = a * r.ff + (1.0 - a) * force_nm", "r.ff = force_nm",
+           EQUATIONS, "the force needs the same Q(s) as the position"),
+    # --- observers, eqs. (2)-(3)
+    Mutant("observer-output-sign", OBS, "r.out_nm = r.state - jgv", "r.out_nm = r.state + jgv", UNITS,
+           "DOB/RFOB estimate"),
+    Mutant("rfob-friction-added", OBS, "(tau_applied_nm + jgv - friction)", "(tau_applied_nm + jgv + friction)",
+           UNITS, "RFOB must subtract the friction model"),
+    # --- the blend, eqs. (10)-(13)
+    Mutant("blend-demonstrations-swapped", METHOD, "x_cmd = alpha * table[k, 0] + beta * table[k, 4]",
+           "x_cmd = alpha * table[k, 4] + beta * table[k, 0]", CLOSED_LOOP, "eq. (10) weights", ci=True),
+    Mutant("blend-beta-not-one-minus-alpha", METHOD, "beta = 1.0 - alpha", "beta = 1.0 + alpha",
+           CLOSED_LOOP, "eq. (14)"),
+    # --- supervisor
+    Mutant("supervisor-torque-abs-dropped", SUP, "abs(tau_nm) > self._tau_lim", "tau_nm > self._tau_lim",
+           SUPERVISOR, "issue: a -20 N m command never shown to trip", ci=True),
+    Mutant("supervisor-force-abs-dropped", SUP, 'abs(out["f_rfob_nm"]) > self._f_lim',
+           'out["f_rfob_nm"] > self._f_lim', SUPERVISOR, "issue: negative reaction force"),
+    Mutant("supervisor-force-command-abs-dropped", SUP, 'abs(out["f_cmd_nm"]) > self._fcmd_lim',
+           'out["f_cmd_nm"] > self._fcmd_lim', SUPERVISOR, "negative force command"),
+    Mutant("supervisor-position-min-open", SUP, "not self._x_min <= position_rad",
+           "not self._x_min < position_rad", SUPERVISOR, "exactly at the lower limit is inside"),
+    Mutant("supervisor-position-max-open", SUP, "position_rad <= self._x_max:", "position_rad < self._x_max:",
+           SUPERVISOR, "exactly at the upper limit is inside"),
+    Mutant("supervisor-telemetry-timeout-late", SUP, "self._not_fresh >= self._timeout_ticks",
+           "self._not_fresh > self._timeout_ticks", SUPERVISOR, "trip at the N-th tick without telemetry"),
+    Mutant("supervisor-stale-late", SUP, "self._same_seq >= self._stale_ticks",
+           "self._same_seq > self._stale_ticks", SUPERVISOR, "stale-sequence boundary"),
+    Mutant("supervisor-unhealthy-timer-early", SUP, "t_s - self._bad_since_s > self._unhealthy_s",
+           "t_s - self._bad_since_s >= self._unhealthy_s", SUPERVISOR,
+           "issue: estimator-health timer boundary ('longer than')"),
+    Mutant("supervisor-warmup-boundary", SUP, "self.check_estimator and t_s >= self._warmup_s",
+           "self.check_estimator and t_s > self._warmup_s", SUPERVISOR, "estimator checks from the warm-up on"),
+    # --- simulated amplifier
+    Mutant("sim-amp-lower-position-limit-removed", AMP,
+           "if not self.position_min_counts <= count <= self.position_max_counts:",
+           "if not count <= self.position_max_counts:", SIM_AMP, "issue: the lower limit was untested",
+           ci=True),
+    Mutant("sim-amp-watchdog-early", AMP, "now - self._last_cmd_wall > self.watchdog_s",
+           "now - self._last_cmd_wall >= self.watchdog_s", SIM_AMP, "issue: watchdog boundary"),
+    Mutant("sim-amp-torque-limit-abs-dropped", AMP, "if abs(torque_nm) > self.torque_limit_nm:",
+           "if torque_nm > self.torque_limit_nm:", SIM_AMP, "a large negative torque must fault"),
+    # --- plant
+    Mutant("plant-contact-damping-sign", PLANT_PY, "f = fs + r.damping_nms_per_rad * velocity_rad_s",
+           "f = fs - r.damping_nms_per_rad * velocity_rad_s", PLANT, "sample damping", ci=True),
+    Mutant("plant-no-substeps", PLANT_PY, "n_sub = max(1, math.ceil(period_s / plant.max_substep_s - 1e-9))",
+           "n_sub = 1", PLANT, "integration accuracy"),
+    Mutant("plant-inertia-mismatch-sign", PLANT_PY, "(1.0 + plant.inertia_mismatch)",
+           "(1.0 - plant.inertia_mismatch)", PLANT, "true inertia"),
+    Mutant("plant-viscous-friction-sign", PLANT_PY, "+ r.viscous_nms_per_rad * v\n",
+           "- r.viscous_nms_per_rad * v\n", PLANT, "motor viscous friction"),
+    Mutant("plant-delay-removed", PLANT_PY, "out_idx = r.delay_idx - r.delay", "out_idx = r.delay_idx",
+           PLANT, "actuation delay"),
+    # --- codec scales
+    Mutant("codec-torque-ref-scale", MSG, "TORQUE_REF_SCALE_NM = 1e-6", "TORQUE_REF_SCALE_NM = 1e-5", CODEC,
+           "COMMAND torque in micro-N m", ci=True),
+    Mutant("codec-torque-meas-scale", MSG, "TORQUE_MEAS_SCALE_NM = 1e-4", "TORQUE_MEAS_SCALE_NM = 2e-4", CODEC,
+           "TELEMETRY torque in 0.1 mN m"),
+)
