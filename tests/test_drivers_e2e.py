@@ -233,9 +233,13 @@ def test_realtime_amplifier_runs_on_the_wall_clock():
                              exchange_timeout_s=1.0) as drv:
             drv.connect()
             drv.enable()
+            h0 = time.monotonic()
             t0 = drv.exchange(0.0).device_time_s
             t1 = drv.exchange(0.0).device_time_s
-            assert 0 <= t1 - t0 < 0.03  # sampled on arrival, not stepped by the command
+            h1 = time.monotonic()
+            # sampled on arrival: the device clock advanced no more than the wall time the
+            # two exchanges took (plus one plant step, its resolution), whatever a stall did
+            assert 0 <= t1 - t0 <= (h1 - h0) + 1e-3
             for _ in range(30):  # a slow loop: one command every 10 ms
                 time.sleep(0.01)
                 drv.exchange(0.0)

@@ -239,3 +239,24 @@ def test_estimator_mid_window_off_the_recompute_gives_m_d_k_h(n_samples):
     assert d == pytest.approx(D_TRUE, rel=0.06)
     assert k == pytest.approx(K_TRUE, rel=6e-4)
     assert h == pytest.approx(H_TRUE, rel=3e-3)
+
+
+# ----------------------------------------------------------------------- blend
+
+
+def test_blended_commands_are_eqs_10_and_13_with_each_ticks_alpha():
+    """x_C = alpha_A x_A + alpha_B x_B, f_C = alpha_A f_A + alpha_B f_B, alpha_B = 1 - alpha_A,
+    tick by tick, from the demonstrations' own arrays and the alpha the tick logged."""
+    from _runtime_helpers import RATE, adaptive_controller, position_demos
+
+    from hil.experiments.trial import run_direct
+    from hil.sim.inprocess import make_gripper
+
+    demo_a, demo_b = position_demos()
+    log = run_direct(adaptive_controller(), make_gripper("sponges", RATE, seed=0)).log
+    alpha = log["alpha_a"]
+    assert np.ptp(alpha) > 0.1 and np.mean(np.abs(alpha - 1.0) > 0.05) > 0.5  # a real blend
+    np.testing.assert_allclose(log["x_cmd_rad"], alpha * demo_a.position_rad + (1 - alpha) * demo_b.position_rad,
+                               rtol=1e-12, atol=1e-15)
+    np.testing.assert_allclose(log["f_cmd_nm"], alpha * demo_a.force_nm + (1 - alpha) * demo_b.force_nm,
+                               rtol=1e-12, atol=1e-15)

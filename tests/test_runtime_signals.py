@@ -38,7 +38,16 @@ def test_sigterm_ends_the_run_through_the_safe_exit(tmp_path):
     proc = subprocess.Popen([sys.executable, "-c", code], stdout=subprocess.PIPE, text=True)
     try:
         assert proc.stdout.readline().strip() == "starting"
-        time.sleep(2.0)  # the 10 s run is under way (real clock, 2 kHz)
+        # hand-shake: the run is under way once its records reach the file (not a fixed sleep)
+        deadline = time.monotonic() + 60.0
+        n = 0
+        while n < 200:
+            assert proc.poll() is None and time.monotonic() < deadline, "the run never started"
+            time.sleep(0.02)
+            try:
+                n = len(read_raw_records(path)[0]) if path.exists() else 0
+            except Exception:
+                n = 0  # header not written yet
         os.kill(proc.pid, signal.SIGTERM)
         out, _ = proc.communicate(timeout=60)
     finally:

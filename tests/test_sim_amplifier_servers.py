@@ -41,12 +41,26 @@ def slcan():
     server.close()
 
 
-def slcan_cmd(server: SlcanServer, host: int, text: bytes) -> tuple[bytes, list]:
+def slcan_cmd(server: SlcanServer, host: int, text: bytes, *, replies: int | None = None,
+              n_frames: int = 0, until=None, timeout_s: float = 5.0) -> tuple[bytes, list]:
+    """Write ``text`` and serve until ``replies`` answers (each ends in CR or BEL; default
+    one per command line), ``n_frames`` frames and ``until()`` have all come, polling to a
+    deadline (a stall delays the answer, it does not fail the test). Expecting nothing,
+    serve 50 ms and return what came: the negative checks."""
     os.write(host, text)
-    time.sleep(0.01)
-    frames = server.read_frames()
-    r, _, _ = select.select([host], [], [], 0.2)
-    return (os.read(host, 4096) if r else b""), frames
+    want = text.count(b"\r") if replies is None else replies
+    expect_nothing = want == 0 and n_frames == 0 and until is None
+    deadline = time.monotonic() + (0.05 if expect_nothing else timeout_s)
+    reply, frames = b"", []
+    while time.monotonic() < deadline:
+        frames += server.read_frames()
+        if select.select([host], [], [], 0.002)[0]:
+            reply += os.read(host, 4096)
+        done = (reply.count(b"\r") + reply.count(b"\a") >= want and len(frames) >= n_frames
+                and (until is None or until()))
+        if done and not expect_nothing:
+            break
+    return reply, frames
 
 
 def test_slcan_commands_python_can_sends_get_adapter_replies(slcan):
@@ -67,13 +81,13 @@ def test_slcan_frames_both_ways(slcan):
     slcan_cmd(server, host, b"S8\rO\r")
     payload = encode_command(7, 0.25)
     line = b"t%03X8%s\r" % (can_id(MessageType.COMMAND, 1), payload.hex().upper().encode())
-    reply, frames = slcan_cmd(server, host, line)
+    reply, frames = slcan_cmd(server, host, line, replies=0, n_frames=1)
     assert reply == b"" and frames == [(MessageType.COMMAND, payload)]
     server.write_frame(MessageType.TELEMETRY, bytes.fromhex("0102030405060708"))
     assert read_until(host, b"\r") == b"t%03X80102030405060708\r" % can_id(MessageType.TELEMETRY, 1)
     # frames for another node are not ours
     other = b"t%03X8%s\r" % (can_id(MessageType.COMMAND, 2), payload.hex().encode())
-    assert slcan_cmd(server, host, other)[1] == []
+    assert slcan_cmd(server, host, other, replies=0)[1] == []
 
 
 def test_slcan_closed_channel_and_bitrate_mismatch(slcan):
@@ -82,7 +96,7 @@ def test_slcan_closed_channel_and_bitrate_mismatch(slcan):
     reply, frames = slcan_cmd(server, host, line)
     assert reply == b"\a" and frames == []  # channel not open
     slcan_cmd(server, host, b"S6\rO\r")  # 500 kbit/s on a 1 Mbit/s bus
-    reply, frames = slcan_cmd(server, host, line)
+    reply, frames = slcan_cmd(server, host, line, replies=0, until=lambda: server.bus_errors >= 1)
     assert frames == [] and server.bus_errors == 1
     assert slcan_cmd(server, host, b"F\r")[0] == b"F08\r"  # bus error flag
     server.write_frame(MessageType.TELEMETRY, bytes(8))
@@ -143,8 +157,12 @@ def test_serial_server_frames_and_rejects_bad_crc():
         bad = bytearray(data)
         bad[3] ^= 0x01
         os.write(host, bytes(bad) + data + frame(MessageType.COMMAND, 2, payload))
-        time.sleep(0.02)
-        assert server.read_frames() == [(MessageType.COMMAND, payload)]
+        got: list = []
+        deadline = time.monotonic() + 5.0  # poll: the pty may be slow on a loaded machine
+        while (not got or server.rejected < 1 or server.foreign < 1) and time.monotonic() < deadline:
+            got += server.read_frames()
+            time.sleep(0.001)
+        assert got == [(MessageType.COMMAND, payload)]
         assert server.rejected == 1 and server.foreign == 1
         tel = bytes.fromhex("1000200030004000")
         server.write_frame(MessageType.TELEMETRY, tel)

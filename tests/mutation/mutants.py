@@ -94,12 +94,15 @@ MUTANTS: tuple[Mutant, ...] = (
            EQUATIONS, "the force needs the same Q(s) as the position"),
     # --- observers, eqs. (2)-(3)
     Mutant("observer-output-sign", OBS, "r.out_nm = r.state - jgv", "r.out_nm = r.state + jgv", UNITS,
-           "DOB/RFOB estimate"),
+           "DOB/RFOB estimate", ci=True),
     Mutant("rfob-friction-added", OBS, "(tau_applied_nm + jgv - friction)", "(tau_applied_nm + jgv + friction)",
            UNITS, "RFOB must subtract the friction model"),
     # --- the blend, eqs. (10)-(13)
-    Mutant("blend-demonstrations-swapped", METHOD, "x_cmd = alpha * table[k, 0] + beta * table[k, 4]",
-           "x_cmd = alpha * table[k, 4] + beta * table[k, 0]", CLOSED_LOOP, "eq. (10) weights", ci=True),
+    Mutant("blend-position-demonstrations-swapped", METHOD, "x_cmd = alpha * table[k, 0] + beta * table[k, 4]",
+           "x_cmd = alpha * table[k, 4] + beta * table[k, 0]", EQUATIONS,
+           "eq. (10) weights (the closed-loop tests alone miss it)", ci=True),
+    Mutant("blend-force-demonstrations-swapped", METHOD, "f_cmd = alpha * table[k, 3] + beta * table[k, 7]",
+           "f_cmd = alpha * table[k, 7] + beta * table[k, 3]", EQUATIONS, "eq. (13) weights"),
     Mutant("blend-beta-not-one-minus-alpha", METHOD, "beta = 1.0 - alpha", "beta = 1.0 + alpha",
            CLOSED_LOOP, "eq. (14)"),
     # --- supervisor
@@ -119,7 +122,7 @@ MUTANTS: tuple[Mutant, ...] = (
            "self._same_seq > self._stale_ticks", SUPERVISOR, "stale-sequence boundary"),
     Mutant("supervisor-unhealthy-timer-early", SUP, "t_s - self._bad_since_s > self._unhealthy_s",
            "t_s - self._bad_since_s >= self._unhealthy_s", SUPERVISOR,
-           "issue: estimator-health timer boundary ('longer than')"),
+           "issue: estimator-health timer boundary ('longer than')", ci=True),
     Mutant("supervisor-warmup-boundary", SUP, "self.check_estimator and t_s >= self._warmup_s",
            "self.check_estimator and t_s > self._warmup_s", SUPERVISOR, "estimator checks from the warm-up on"),
     # --- simulated amplifier
@@ -128,7 +131,7 @@ MUTANTS: tuple[Mutant, ...] = (
            "if not count <= self.position_max_counts:", SIM_AMP, "issue: the lower limit was untested",
            ci=True),
     Mutant("sim-amp-watchdog-early", AMP, "now - self._last_cmd_wall > self.watchdog_s",
-           "now - self._last_cmd_wall >= self.watchdog_s", SIM_AMP, "issue: watchdog boundary"),
+           "now - self._last_cmd_wall >= self.watchdog_s", SIM_AMP, "issue: watchdog boundary", ci=True),
     Mutant("sim-amp-torque-limit-abs-dropped", AMP, "if abs(torque_nm) > self.torque_limit_nm:",
            "if torque_nm > self.torque_limit_nm:", SIM_AMP, "a large negative torque must fault"),
     # --- plant
