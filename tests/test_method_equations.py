@@ -260,3 +260,41 @@ def test_blended_commands_are_eqs_10_and_13_with_each_ticks_alpha():
                                rtol=1e-12, atol=1e-15)
     np.testing.assert_allclose(log["f_cmd_nm"], alpha * demo_a.force_nm + (1 - alpha) * demo_b.force_nm,
                                rtol=1e-12, atol=1e-15)
+
+
+def test_excitation_is_what_identifies_the_damping():
+    """Pattern 1 of the position experiment (A balloons, B hard springs, C sponges), 2 kHz,
+    10 s, with the default scale and with none: D needs the multisine, K does not
+    (docs/excitation.md; that study's 10 kHz figures are 126% and 28%)."""
+    from hil.control.commands import paper_position_command
+    from hil.control.config import load_gains
+    from hil.control.method import Controller, ControlMode
+    from hil.experiments.trial import run_direct
+    from hil.sim.plant import SimulatedGripper, load_plant_config
+    from hil.sim.samples import load_samples
+
+    rate = 2000.0
+    base, plant, samples = load_gains(), load_plant_config(), load_samples()
+    ref = paper_position_command(rate, 10.0)
+    demos = [run_direct(Controller(base, rate, ControlMode.POSITION, position_cmd_rad=ref),
+                        SimulatedGripper(plant, samples[n], 1 / rate, seed=i + 1)).demonstration("position")
+             for i, n in enumerate(("balloons", "hard_springs"))]
+    # the damping the RFOB sees: the sample's plus the viscous friction its model lacks
+    d_true = (samples["sponges"].damping_nms_per_rad + plant.plant.viscous_friction_nms_per_rad
+              - base.observer.rfob_viscous_friction_nms_per_rad)
+    errors = {}
+    for scale in (0.0, base.excitation.scale):
+        gains = base.model_copy(update={"excitation": base.excitation.model_copy(update={"scale": scale})})
+        log = run_direct(Controller(gains, rate, ControlMode.ADAPTIVE, demo_a=demos[0], demo_b=demos[1]),
+                         SimulatedGripper(plant, samples["sponges"], 1 / rate, seed=7)).log
+        settled = (log["t_s"] > 0.5) & (log["t_s"] < 9.5) & (log["est_ok"] > 0)
+        kt = log["true_stiffness_nm_per_rad"][settled]
+        errors[scale] = (float(np.median(np.abs(log["est_d"][settled] - d_true)) / d_true),
+                         float(np.median(np.abs(log["est_k"][settled] - kt) / kt)),
+                         float(np.sqrt(np.mean(log["noise_nm"] ** 2))))
+    (d_off, k_off, noise_off), (d_on, k_on, noise_on) = errors[0.0], errors[base.excitation.scale]
+    # measured: D error 121% without the excitation, 30% with it; K 4.0% / 3.7%;
+    # multisine RMS 0 / 4.1 mN m. Bounds about 2x of those.
+    assert noise_off == 0.0 and 0.002 < noise_on < 0.008
+    assert d_off > 0.6 and d_on < 0.6 and d_on < 0.5 * d_off
+    assert k_off < 0.08 and k_on < 0.08

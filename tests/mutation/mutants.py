@@ -33,6 +33,7 @@ SIM_AMP = ("tests/test_sim_amplifier.py", "tests/test_limits_boundaries.py")
 PLANT = ("tests/test_plant_analytic.py",)
 CODEC = ("tests/test_protocol_vectors.py", "tests/test_protocol_messages.py")
 UNITS = ("tests/test_control_units.py",)
+STOPS = ("tests/test_runtime_stop_reasons.py",)
 
 LAW = "hil/control/law.py"
 ALPHA = "hil/adaptation/alpha.py"
@@ -43,6 +44,9 @@ METHOD = "hil/control/method.py"
 SUP = "hil/runtime/supervisor.py"
 AMP = "hil/sim/amplifier.py"
 PLANT_PY = "hil/sim/plant.py"
+RUN = "hil/runtime/run.py"
+DRV = "hil/drivers/amplifier.py"
+GAINS = "hil/control/config.py"
 MSG = "firmware_protocol/messages.py"
 
 MUTANTS: tuple[Mutant, ...] = (
@@ -81,6 +85,8 @@ MUTANTS: tuple[Mutant, ...] = (
            EQUATIONS, "eq. (9) sines at t = k T"),
     Mutant("excitation-frequency-halved", EXC, "2.0 * math.pi * f for f", "math.pi * f for f",
            EQUATIONS, "eq. (9) 50-100 Hz"),
+    Mutant("excitation-scale-ignored", EXC, "r.amplitude_nm = r.scale * r.sum_nm / n",
+           "r.amplitude_nm = r.sum_nm / n", EQUATIONS, "the configured scale times eq. (8)"),
     Mutant("excitation-cosine", EXC, "s += math.sin(w * t)", "s += math.cos(w * t)", EQUATIONS,
            "eq. (9) sines, not cosines"),
     # --- estimator, eq. (7)
@@ -125,6 +131,19 @@ MUTANTS: tuple[Mutant, ...] = (
            "issue: estimator-health timer boundary ('longer than')", ci=True),
     Mutant("supervisor-warmup-boundary", SUP, "self.check_estimator and t_s >= self._warmup_s",
            "self.check_estimator and t_s > self._warmup_s", SUPERVISOR, "estimator checks from the warm-up on"),
+    Mutant("supervisor-disabled-check-removed", SUP, "elif not enabled:", "elif False:", SUPERVISOR + STOPS,
+           "amplifier_disabled as a stop reason"),
+    # --- runtime and driver: stop reasons and refusals
+    Mutant("run-link-lost-classified-as-exception", RUN, "return Trip.LINK_LOST, str(exc)",
+           "return Trip.EXCEPTION, str(exc)", STOPS, "link_lost as a stop reason"),
+    Mutant("run-preflight-upper-position-unchecked", RUN,
+           "(x < lim.position_min_rad) | (x > lim.position_max_rad)", "(x < lim.position_min_rad)", STOPS,
+           "position command refused before start"),
+    Mutant("driver-heartbeat-loss-early", DRV, "if silent > HEARTBEAT_TIMEOUT_PERIODS * self.heartbeat_period_s:",
+           "if silent >= HEARTBEAT_TIMEOUT_PERIODS * self.heartbeat_period_s:", STOPS,
+           "host-side heartbeat-loss boundary"),
+    Mutant("check-rate-excitation-sampling", GAINS, "if f_max > rate_hz / 5.0:", "if f_max > rate_hz / 4.0:",
+           STOPS, "check_rate: 5 samples a period of the fastest sine"),
     # --- simulated amplifier
     Mutant("sim-amp-lower-position-limit-removed", AMP,
            "if not self.position_min_counts <= count <= self.position_max_counts:",
