@@ -26,6 +26,7 @@ from pathlib import Path
 import pytest
 
 from firmware_protocol.enums import DeviceState, FaultCode
+from firmware_protocol.fastcodec import DEVICE_TIME_MODULUS_US
 from hil.drivers.amplifier import AmplifierDriver
 from hil.drivers.errors import WatchdogFaultError
 from hil.drivers.transports import CanTransport, SerialTransport
@@ -238,8 +239,9 @@ def test_realtime_amplifier_runs_on_the_wall_clock():
             t1 = drv.exchange(0.0).device_time_s
             h1 = time.monotonic()
             # sampled on arrival: the device clock advanced no more than the wall time the
-            # two exchanges took (plus one plant step, its resolution), whatever a stall did
-            assert 0 <= t1 - t0 <= (h1 - h0) + 1e-3
+            # two exchanges took (plus one plant step, its resolution), whatever a stall did;
+            # the wire's device time wraps every 65.536 ms
+            assert (t1 - t0) % (DEVICE_TIME_MODULUS_US * 1e-6) <= (h1 - h0) + 1e-3
             for _ in range(30):  # a slow loop: one command every 10 ms
                 time.sleep(0.01)
                 drv.exchange(0.0)
@@ -281,8 +283,9 @@ def test_injected_delay_shows_in_the_round_trip():
 
 
 def test_amplifier_that_stops_answering_is_detected_and_left_torque_free():
-    # default timeouts: 3 periods (3 ms) on the host, 5 ms watchdog on the amplifier
-    with SimAmp("--serve", "serial", "--inject", "mute_after_s=0.05") as amp:
+    # the host's default timeout (3 periods, 3 ms); the amplifier's watchdog 1 s, so that a
+    # host stall before the mute (seen here: 8 ms on the loaded VM) does not fault it first
+    with SimAmp("--serve", "serial", "--inject", "mute_after_s=0.05", "--watchdog-ms", "1000") as amp:
         with AmplifierDriver(amp.transport("serial"), rate_hz=1000.0) as drv:
             drv.connect()
             drv.enable()
@@ -291,7 +294,7 @@ def test_amplifier_that_stops_answering_is_detected_and_left_torque_free():
                     drv.exchange(0.01)
             assert str(e.value).endswith("(limit 3.0 ms = 3 periods); DISABLE sent")
             assert drv.stats.commands < 1000
-        time.sleep(0.05)
+        time.sleep(1.2)  # past the amplifier's 1 s watchdog
         rc, err = amp.stop()
     # muted, it cannot hear the DISABLE: its watchdog removed the torque (had a VM stall
     # made the host give up before the mute, the DISABLE did it; torque-free either way)
@@ -369,8 +372,9 @@ def test_sim_amp_cli_errors_and_self_test():
     assert (r.returncode, r.stderr) == (2, (
         "error: --watchdog-ms: must be 0 (default: max(3 periods, 5 ms)) or within the "
         "protocol's 0.1 .. 1000 ms, got 0.05\n"))
+    # (a 1 s watchdog: the self-test measures the exchange, and a loaded VM stalls for 20 ms)
     r = subprocess.run([sys.executable, "-m", "tools.main", "sim-amp", "--serve", "virtual",
-                        "--self-test-cycles", "500"], cwd=ROOT, capture_output=True, text=True,
+                        "--self-test-cycles", "500", "--watchdog-ms", "1000"], cwd=ROOT, capture_output=True, text=True,
                        timeout=60)
     assert (r.returncode, r.stdout) == (0, "virtual:hil-sim-self-test\n"), r.stderr
     assert "500 lockstep exchanges" in r.stderr and "torque free: True" in r.stderr, r.stderr
