@@ -130,9 +130,10 @@ def test_host_that_stops_sending_leaves_the_amplifier_torque_free(serve):
         with AmplifierDriver(amp.transport(serve), rate_hz=1000.0, telemetry_timeout_s=2.0,
                              exchange_timeout_s=1.0) as drv:
             drv.connect()
-            drv.enable()
             with pytest.raises(WatchdogFaultError) as e:
-                # (a VM stall of the host > 5 ms during these is the same event, earlier)
+                # (a VM stall of the host > 5 ms during these, or between the ENABLE and the
+                # first command, is the same event, earlier: seen at 8.9 ms under load)
+                drv.enable()
                 for _ in range(50):
                     drv.exchange(0.01)
                 time.sleep(0.2)  # the host stops sending
