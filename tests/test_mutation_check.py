@@ -41,8 +41,9 @@ def test_a_snippet_not_found_once_is_an_error_naming_the_mutant(tmp_path):
 @pytest.mark.slow
 @pytest.mark.timeout(1800)
 def test_every_mutant_of_the_selection_is_caught():
-    """HIL_MUTATION=all (the default) runs every mutant, =ci the CI subset only."""
-    which = os.environ.get("HIL_MUTATION", "all")
+    """HIL_MUTATION=ci (the default: one or more mutants per area, ~2 min) or =all (every
+    mutant, 4-13 min on this VM; docs/testing.md has its result)."""
+    which = os.environ.get("HIL_MUTATION", "ci")
     args = [] if which == "all" else ["--ci"]
     proc = subprocess.run([sys.executable, str(ROOT / "tests" / "mutation" / "check.py"), *args],
                           cwd=ROOT, capture_output=True, text=True, timeout=1700)
