@@ -15,13 +15,14 @@ RATE = 2000.0
 
 
 def _out(**fields):
-    rec = np.zeros(1, OUT_DTYPE)[0]
+    arr = np.zeros(1, OUT_DTYPE)
+    rec = arr[0]
     rec["est_ok"] = 1.0
     rec["est_status"] = 1.0
     rec["est_k"] = 3.0
     for k, v in fields.items():
         rec[k] = v
-    return rec
+    return arr
 
 
 def _sup(check_estimator=False, **limits):

@@ -166,7 +166,6 @@ class SimDirectBench:
         log2d = np.zeros((n, len(LOG_DTYPE.names)))    # all-float layout, as trial.py
         log = log2d.view(LOG_DTYPE).reshape(n)
         out_flat = ctrl.out.view(np.float64)            # aliases the output record
-        out0 = ctrl.out[0]
         rec = g.rec[0]
         period = 1.0 / self.rate_hz
         check = supervisor.check
@@ -186,7 +185,7 @@ class SimDirectBench:
             x = g.measured_position_rad - self.offset_rad
             tau = ctrl.step(x)
             # the plant is the amplifier here: always enabled, every reply fresh
-            code = check(k * period, x, k, True, True, out0, tau)
+            code = check(k * period, x, k, True, True, ctrl.out, tau)
             if not code:
                 g.step_joint(tau)
             row[:n_out] = out_flat

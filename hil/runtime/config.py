@@ -1,4 +1,5 @@
-"""Config models of the runtime: ``configs/scheduler.toml`` and ``configs/safety.toml``.
+"""Config models of the runtime: ``configs/scheduler.toml`` (and, re-exported from
+:mod:`hil.safety.config`, ``configs/safety.toml``).
 
 Both load through :func:`hil.config.load`, so a bad value is an error naming the file,
 the dotted key and the allowed range. Every value can be overridden per run with
@@ -14,10 +15,16 @@ from typing import Annotated, Literal, TypeVar
 from pydantic import Field
 
 from hil.config import CONFIG_DIR, StrictModel, read_toml, validate
-from hil.errors import ConfigError
+from hil.safety.config import (  # noqa: F401  (re-exported: the runtime's configs in one place)
+    SAFETY_TOML,
+    EstimatorWatchConfig,
+    LimitsConfig,
+    LinkWatchConfig,
+    SafetyConfig,
+    load_safety_config,
+)
 
 SCHEDULER_TOML = CONFIG_DIR / "scheduler.toml"
-SAFETY_TOML = CONFIG_DIR / "safety.toml"
 
 M = TypeVar("M", bound=StrictModel)
 
@@ -71,47 +78,6 @@ class SchedulerConfig(StrictModel):
     realtime: RealtimeConfig = Field(default_factory=RealtimeConfig)
 
 
-class LimitsConfig(StrictModel):
-    """``[limits]``: joint-side force, position and torque limits."""
-
-    force_limit_nm: Annotated[float, Field(gt=0, le=100)] = 12.0
-    force_command_limit_nm: Annotated[float, Field(gt=0, le=100)] = 12.0
-    position_min_rad: Annotated[float, Field(ge=-10, le=10)] = -0.35
-    position_max_rad: Annotated[float, Field(ge=-10, le=10)] = 1.75
-    torque_limit_nm: Annotated[float, Field(gt=0, le=100)] = 15.0
-
-    def check(self, path: str | Path = "<limits>") -> LimitsConfig:
-        """Cross-field check (pydantic reports field ranges only); returns self."""
-        if not self.position_min_rad < self.position_max_rad:
-            raise ConfigError(
-                f"{path}: key 'limits.position_min_rad': must be < limits.position_max_rad "
-                f"({self.position_max_rad:g}), got {self.position_min_rad:g}"
-            )
-        return self
-
-
-class LinkWatchConfig(StrictModel):
-    """``[link]``: telemetry timeout and stale-sequence detection."""
-
-    telemetry_timeout_periods: Annotated[float, Field(ge=1, le=10_000)] = 3.0
-    stale_sequence_periods: Annotated[float, Field(ge=1, le=10_000)] = 3.0
-
-
-class EstimatorWatchConfig(StrictModel):
-    """``[estimator]``: estimator-health checks."""
-
-    unhealthy_s: Annotated[float, Field(gt=0, le=60)] = 0.5
-    warmup_s: Annotated[float, Field(ge=0, le=60)] = 0.2
-
-
-class SafetyConfig(StrictModel):
-    """The whole of ``configs/safety.toml``."""
-
-    limits: LimitsConfig = Field(default_factory=LimitsConfig)
-    link: LinkWatchConfig = Field(default_factory=LinkWatchConfig)
-    estimator: EstimatorWatchConfig = Field(default_factory=EstimatorWatchConfig)
-
-
 def _load_whole(model: type[M], path: str | Path | None, default: Path) -> M:
     p = Path(path) if path is not None else default
     return validate(model, read_toml(p), p)
@@ -120,13 +86,6 @@ def _load_whole(model: type[M], path: str | Path | None, default: Path) -> M:
 def load_scheduler_config(path: str | Path | None = None) -> SchedulerConfig:
     """Load ``configs/scheduler.toml`` (or ``path``)."""
     return _load_whole(SchedulerConfig, path, SCHEDULER_TOML)
-
-
-def load_safety_config(path: str | Path | None = None) -> SafetyConfig:
-    """Load ``configs/safety.toml`` (or ``path``)."""
-    cfg = _load_whole(SafetyConfig, path, SAFETY_TOML)
-    cfg.limits.check(path if path is not None else SAFETY_TOML)
-    return cfg
 
 
 __all__ = [

@@ -380,7 +380,6 @@ class BenchRun:
         tel = drv.telemetry
         step = self.controller.step
         out = self.controller.out
-        out0 = out[0]
         out_f = out.view(np.float64).reshape(R.N_OUT)
         check = self.supervisor.check
         lap = sched.lap
@@ -402,7 +401,7 @@ class BenchRun:
             seq = tel.seq_echo
             fresh = tel.fresh
             tau = step(x)
-            code = check(i * period, x, seq, fresh, tel.enabled, out0, tau)
+            code = check(i * period, x, seq, fresh, tel.enabled, out, tau)
             lap(0)
             # -- io
             if code:
@@ -497,7 +496,7 @@ class BenchRun:
         of ms the first time) before the amplifier is enabled and its watchdog runs."""
         twin = copy.deepcopy(self.controller)
         tau = type(twin).step(twin, float(self.driver.telemetry.position_rad))
-        self.supervisor.check(0.0, 0.0, -2, True, True, twin.out[0], tau)
+        self.supervisor.check(0.0, 0.0, -2, True, True, twin.out, tau)
         self.supervisor.reset()
 
     def _stop_motor_now(self) -> None:

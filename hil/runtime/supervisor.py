@@ -6,7 +6,9 @@ command and before that command is sent. It returns 0 when all is well, or the
 :data:`CHECK_ORDER`); the runtime then sends zero torque and DISABLE at once instead of
 the command, so the motor stops within the tick, well inside 2 periods.
 
-Checks (limits from ``configs/safety.toml``, joint-side quantities):
+Checks (limits from ``configs/safety.toml``, joint-side quantities); the first five are
+the compiled core :func:`hil.safety.limits.physical_check`, which the experiment harness
+calls too:
 
 =======================  ===========================================================
 ``nonfinite_command``    the torque command is NaN or infinite
@@ -32,45 +34,16 @@ that fits the recording's ``stop_code`` channel.
 
 from __future__ import annotations
 
-import enum
 import math
 
-from hil.runtime.config import SafetyConfig
+from hil.safety.config import SafetyConfig
+from hil.safety.limits import make_safety, physical_check
+from hil.safety.trips import CHECK_ORDER, Trip
+
+__all__ = ["CHECK_ORDER", "Supervisor", "Trip"]
 
 # Estimator status codes (hil.estimation.impedance): inputs rejected / result non-finite.
 _EST_NONFINITE_STATUS = (3.0, 4.0)
-
-
-class Trip(enum.IntEnum):
-    """Why a run stopped; 0 = running / completed normally."""
-
-    NONE = 0
-    NONFINITE_COMMAND = 1
-    FORCE_COMMAND_LIMIT = 2
-    TORQUE_LIMIT = 3
-    POSITION_LIMIT = 4
-    FORCE_LIMIT = 5
-    AMPLIFIER_DISABLED = 6
-    TELEMETRY_TIMEOUT = 7
-    STALE_SEQUENCE = 8
-    ESTIMATOR_NONFINITE = 9
-    ESTIMATOR_UNHEALTHY = 10
-    OVERRUN = 11
-    LINK_LOST = 12
-    AMPLIFIER_FAULT = 13
-    EXCEPTION = 14
-    INTERRUPTED = 15
-
-    @property
-    def reason(self) -> str:
-        return "completed" if self is Trip.NONE else self.name.lower()
-
-
-CHECK_ORDER = (
-    Trip.NONFINITE_COMMAND, Trip.FORCE_COMMAND_LIMIT, Trip.TORQUE_LIMIT, Trip.POSITION_LIMIT,
-    Trip.FORCE_LIMIT, Trip.AMPLIFIER_DISABLED, Trip.TELEMETRY_TIMEOUT, Trip.STALE_SEQUENCE,
-    Trip.ESTIMATOR_NONFINITE, Trip.ESTIMATOR_UNHEALTHY,
-)
 
 
 class Supervisor:
@@ -92,12 +65,7 @@ class Supervisor:
         self.cfg.limits.check()
         self.rate_hz = float(rate_hz)
         self.check_estimator = bool(check_estimator)
-        lim = self.cfg.limits
-        self._f_lim = lim.force_limit_nm
-        self._fcmd_lim = lim.force_command_limit_nm
-        self._tau_lim = lim.torque_limit_nm
-        self._x_min = lim.position_min_rad
-        self._x_max = lim.position_max_rad
+        self._safety = make_safety(self.cfg.limits)   # the compiled core's record
         self._timeout_ticks = max(1, int(math.ceil(self.cfg.link.telemetry_timeout_periods - 1e-9)))
         # Ticks whose echo may repeat the previous one before it counts as stale.
         self._stale_ticks = max(1, int(math.ceil(self.cfg.link.stale_sequence_periods - 1e-9)))
@@ -121,23 +89,13 @@ class Supervisor:
 
         ``t_s`` is the run time of the tick; ``position_rad``, ``seq_echo``, ``fresh``
         (the telemetry answered the latest command) and ``enabled`` come from the latest
-        telemetry; ``out`` is the controller's record of this tick (fields ``f_cmd_nm``,
-        ``f_rfob_nm``, ``est_ok``, ``est_status``, ``est_m`` ...) and ``tau_nm`` the
+        telemetry; ``out`` is the controller's one-element output record array
+        (``Controller.out``: ``f_cmd_nm``, ``f_rfob_nm``, ``est_ok`` ...) and ``tau_nm`` the
         command it wants sent. Link checks count ticks, not wall time, so a host stall
         is reported as an overrun by the scheduler, not as a lost link.
         """
-        code = 0
-        if not math.isfinite(tau_nm):
-            code = 1
-        elif abs(out["f_cmd_nm"]) > self._fcmd_lim:
-            code = 2
-        elif abs(tau_nm) > self._tau_lim:
-            code = 3
-        elif not self._x_min <= position_rad <= self._x_max:
-            code = 4
-        elif abs(out["f_rfob_nm"]) > self._f_lim:
-            code = 5
-        elif not enabled:
+        code = physical_check(self._safety, out, position_rad, tau_nm)
+        if code == 0 and not enabled:
             code = 6
         if fresh:
             self._not_fresh = 0
@@ -159,6 +117,7 @@ class Supervisor:
         return code
 
     def _check_estimator(self, t_s: float, out: object) -> int:
+        out = out[0]
         ok = out["est_ok"] > 0.5
         if out["est_status"] in _EST_NONFINITE_STATUS:
             return 9
@@ -180,6 +139,7 @@ class Supervisor:
         if self.trip is not Trip.NONE:
             return
         trip = Trip(code)
+        out = out[0]
         self.trip = trip
         self.trip_t_s = t_s
         lim = self.cfg.limits

@@ -1,0 +1,68 @@
+"""Config models of the safety limits: ``configs/safety.toml``.
+
+Loaded through :func:`hil.config.load`, so a bad value is an error naming the file, the
+dotted key and the allowed range. The limits are checked every tick by the compiled core
+(:mod:`hil.safety.limits`), which the bench runtime's supervisor and the experiment
+harness both call.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Annotated
+
+from pydantic import Field
+
+from hil.config import CONFIG_DIR, StrictModel, read_toml, validate
+from hil.errors import ConfigError
+
+SAFETY_TOML = CONFIG_DIR / "safety.toml"
+
+
+class LimitsConfig(StrictModel):
+    """``[limits]``: joint-side force, position and torque limits."""
+
+    force_limit_nm: Annotated[float, Field(gt=0, le=100)] = 12.0
+    force_command_limit_nm: Annotated[float, Field(gt=0, le=100)] = 12.0
+    position_min_rad: Annotated[float, Field(ge=-10, le=10)] = -0.35
+    position_max_rad: Annotated[float, Field(ge=-10, le=10)] = 1.75
+    torque_limit_nm: Annotated[float, Field(gt=0, le=100)] = 15.0
+
+    def check(self, path: str | Path = "<limits>") -> LimitsConfig:
+        """Cross-field check (pydantic reports field ranges only); returns self."""
+        if not self.position_min_rad < self.position_max_rad:
+            raise ConfigError(
+                f"{path}: key 'limits.position_min_rad': must be < limits.position_max_rad "
+                f"({self.position_max_rad:g}), got {self.position_min_rad:g}"
+            )
+        return self
+
+
+class LinkWatchConfig(StrictModel):
+    """``[link]``: telemetry timeout and stale-sequence detection."""
+
+    telemetry_timeout_periods: Annotated[float, Field(ge=1, le=10_000)] = 3.0
+    stale_sequence_periods: Annotated[float, Field(ge=1, le=10_000)] = 3.0
+
+
+class EstimatorWatchConfig(StrictModel):
+    """``[estimator]``: estimator-health checks."""
+
+    unhealthy_s: Annotated[float, Field(gt=0, le=60)] = 0.5
+    warmup_s: Annotated[float, Field(ge=0, le=60)] = 0.2
+
+
+class SafetyConfig(StrictModel):
+    """The whole of ``configs/safety.toml``."""
+
+    limits: LimitsConfig = Field(default_factory=LimitsConfig)
+    link: LinkWatchConfig = Field(default_factory=LinkWatchConfig)
+    estimator: EstimatorWatchConfig = Field(default_factory=EstimatorWatchConfig)
+
+
+def load_safety_config(path: str | Path | None = None) -> SafetyConfig:
+    """Load ``configs/safety.toml`` (or ``path``)."""
+    p = Path(path) if path is not None else SAFETY_TOML
+    cfg = validate(SafetyConfig, read_toml(p), p)
+    cfg.limits.check(path if path is not None else SAFETY_TOML)
+    return cfg
