@@ -9,6 +9,7 @@ from pathlib import Path
 from pydantic import Field
 
 from hil.config import CONFIG_DIR, StrictModel, load
+from hil.control.handover import HandoverConfig
 from hil.errors import ConfigError
 
 DEFAULT_GAINS_PATH = CONFIG_DIR / "gains.toml"
@@ -67,6 +68,7 @@ class GainsConfig(StrictModel):
     excitation: ExcitationConfig = ExcitationConfig()
     estimator: EstimatorConfig = EstimatorConfig()
     adaptation: AdaptationConfig = AdaptationConfig()
+    handover: HandoverConfig = HandoverConfig()
 
     def check_rate(self, rate_hz: float) -> None:
         """Refuse loop rates at which these settings cannot work, saying why."""

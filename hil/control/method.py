@@ -8,7 +8,9 @@ One tick, given the measured joint position:
 4. impedance estimate from raw position and RFOB force, eq. (7);
 5. commands: eq. (19)/(20) for pure position/force control, the recorded
    response for MRS (eq. 6), or the alpha blend of two demonstrations,
-   eqs. (10)-(18);
+   eqs. (10)-(18); FORCE_HANDOVER (force demonstrations that let go) moves the
+   law's weights between position and force control at contact and release
+   (hil.control.handover);
 6. the control law, eqs. (2)-(6), plus the multisine excitation, eqs. (8)-(9).
 
 All state lives in preallocated numpy records; the tick is compiled with numba.
@@ -29,6 +31,7 @@ from hil.adaptation.demonstration import Demonstration, check_pair
 from hil.control.config import GainsConfig
 from hil.control.excitation import ExcitationBuffers, excitation_step
 from hil.control.filters import lowpass_step, make_lowpass, make_pseudodiff, pseudodiff_step
+from hil.control.handover import HANDOVER_FIELDS, handover_step, init_handover
 from hil.control.law import force_reference_nm
 from hil.control.observers import make_observer, observer_step
 from hil.errors import UsageError
@@ -40,6 +43,7 @@ class ControlMode(enum.IntEnum):
     FORCE = 1
     MRS = 2
     ADAPTIVE = 3
+    FORCE_HANDOVER = 4  # force control in contact, position control to approach and release
 
 
 OUT_DTYPE = np.dtype(
@@ -64,6 +68,7 @@ OUT_DTYPE = np.dtype(
         ("est_status", "f8"),
         ("noise_nm", "f8"),
         ("tau_ref_nm", "f8"),
+        ("w_for", "f8"),
     ]
 )
 
@@ -72,7 +77,7 @@ OUT_UNITS = {
     "f_fb_nm": "N m", "f_rfob_nm": "N m", "f_dis_nm": "N m", "v_rad_s": "rad/s",
     "a_rad_s2": "rad/s^2", "alpha_a": "1", "den": "N m", "est_m": "kg m^2",
     "est_d": "N m s/rad", "est_k": "N m/rad", "est_h": "N m", "est_ok": "bool",
-    "est_status": "enum", "noise_nm": "N m", "tau_ref_nm": "N m",
+    "est_status": "enum", "noise_nm": "N m", "tau_ref_nm": "N m", "w_for": "1",
 }
 
 CTRL_DTYPE = np.dtype(
@@ -88,13 +93,20 @@ CTRL_DTYPE = np.dtype(
         ("tau_prev", "f8"),
         ("tick", "i8"),
     ]
+    + HANDOVER_FIELDS
 )
+
+# Command table columns: 0-3 demonstration A (x, x', x'', f) or the position (0) and
+# force (3) commands; 4-7 demonstration B; 8 the grasp intent (FORCE_HANDOVER).
+TABLE_COLUMNS = 9
+COL_GRASP_INTENT = 8
 
 _WEIGHTS = {
     ControlMode.POSITION: (1.0, 0.0),
     ControlMode.FORCE: (0.0, 1.0),
     ControlMode.MRS: (0.5, 0.5),
     ControlMode.ADAPTIVE: (0.5, 0.5),
+    ControlMode.FORCE_HANDOVER: (1.0, 0.0),  # the start; then per tick (hil.control.handover)
 }
 
 
@@ -127,9 +139,13 @@ def controller_tick(
     else:
         x_cmd = table[k, 0]
         f_cmd = table[k, 3]
+    w_pos = r.w_pos
+    w_for = r.w_for
+    if r.mode == 4:  # FORCE_HANDOVER: weights and commands per tick from contact and intent
+        w_pos, w_for, x_cmd, f_cmd = handover_step(r, table[k, 8], x_cmd, f_cmd, x_fb, f_fb)
     e_pos = x_cmd - x_fb
     e_dot = pseudodiff_step(err, e_pos)
-    f_ref = force_reference_nm(r.w_pos, r.w_for, r.jn, r.k_pos, r.k_vel, r.k_for, e_pos, e_dot, f_cmd, f_fb, f_dis)
+    f_ref = force_reference_nm(w_pos, w_for, r.jn, r.k_pos, r.k_vel, r.k_for, e_pos, e_dot, f_cmd, f_fb, f_dis)
     noise = excitation_step(exc, exc_ring, omega, k, f_dis)
     tau = f_ref + noise
     r.tau_prev = tau
@@ -155,6 +171,7 @@ def controller_tick(
     o.est_status = e.status
     o.noise_nm = noise
     o.tau_ref_nm = tau
+    o.w_for = w_for
     return tau
 
 
@@ -162,7 +179,9 @@ class Controller:
     """DOB + RFOB + position/force control + MRS + estimator + alpha, one tick at a time.
 
     Exactly one command source, by mode: ``position_cmd_rad`` (POSITION),
-    ``force_cmd_nm`` (FORCE), ``demo_a`` (MRS), ``demo_a`` and ``demo_b`` (ADAPTIVE).
+    ``force_cmd_nm`` (FORCE), ``demo_a`` (MRS), ``demo_a`` and ``demo_b`` (ADAPTIVE),
+    ``position_cmd_rad``, ``force_cmd_nm`` and ``grasp_intent`` (FORCE_HANDOVER,
+    e.g. from hil.control.commands.force_cycle_commands).
     """
 
     def __init__(
@@ -175,6 +194,7 @@ class Controller:
         force_cmd_nm: np.ndarray | None = None,
         demo_a: Demonstration | None = None,
         demo_b: Demonstration | None = None,
+        grasp_intent: np.ndarray | None = None,
     ):
         gains.check_rate(rate_hz)
         mode = ControlMode(mode)
@@ -182,7 +202,7 @@ class Controller:
         self.rate_hz = float(rate_hz)
         self.mode = mode
         period_s = 1.0 / rate_hz
-        self.table = self._build_table(mode, rate_hz, position_cmd_rad, force_cmd_nm, demo_a, demo_b)
+        self.table = self._build_table(mode, rate_hz, position_cmd_rad, force_cmd_nm, demo_a, demo_b, grasp_intent)
         self.n_ticks = self.table.shape[0]
         obs = gains.observer
         g = obs.dob_cutoff_rad_s
@@ -195,6 +215,7 @@ class Controller:
         c["k_vel"] = gains.position.k_vel_per_s
         c["k_for"] = gains.force.k_for
         c["period_s"] = period_s
+        init_handover(c, gains.handover, period_s)
         self.vel = make_pseudodiff(g, period_s)
         self.acc = make_pseudodiff(g, period_s)
         self.err = make_pseudodiff(g, period_s)
@@ -227,18 +248,20 @@ class Controller:
         )
 
     @staticmethod
-    def _build_table(mode, rate_hz, position_cmd_rad, force_cmd_nm, demo_a, demo_b) -> np.ndarray:
+    def _build_table(mode, rate_hz, position_cmd_rad, force_cmd_nm, demo_a, demo_b, grasp_intent) -> np.ndarray:
         given = {
             "position_cmd_rad": position_cmd_rad is not None,
             "force_cmd_nm": force_cmd_nm is not None,
             "demo_a": demo_a is not None,
             "demo_b": demo_b is not None,
+            "grasp_intent": grasp_intent is not None,
         }
         needed = {
             ControlMode.POSITION: {"position_cmd_rad"},
             ControlMode.FORCE: {"force_cmd_nm"},
             ControlMode.MRS: {"demo_a"},
             ControlMode.ADAPTIVE: {"demo_a", "demo_b"},
+            ControlMode.FORCE_HANDOVER: {"position_cmd_rad", "force_cmd_nm", "grasp_intent"},
         }[mode]
         have = {k for k, v in given.items() if v}
         if have != needed:
@@ -248,19 +271,28 @@ class Controller:
             )
         if mode == ControlMode.POSITION:
             cmd = np.asarray(position_cmd_rad, dtype=np.float64)
-            table = np.zeros((len(cmd), 8))
+            table = np.zeros((len(cmd), TABLE_COLUMNS))
             table[:, 0] = cmd
         elif mode == ControlMode.FORCE:
             cmd = np.asarray(force_cmd_nm, dtype=np.float64)
-            table = np.zeros((len(cmd), 8))
+            table = np.zeros((len(cmd), TABLE_COLUMNS))
             table[:, 3] = cmd
+        elif mode == ControlMode.FORCE_HANDOVER:
+            cols = [np.asarray(a, dtype=np.float64) for a in (position_cmd_rad, force_cmd_nm, grasp_intent)]
+            if len({len(a) for a in cols}) != 1:
+                raise UsageError(
+                    f"FORCE_HANDOVER commands differ in length: position {len(cols[0])}, "
+                    f"force {len(cols[1])}, grasp intent {len(cols[2])} samples"
+                )
+            table = np.zeros((len(cols[0]), TABLE_COLUMNS))
+            table[:, 0], table[:, 3], table[:, COL_GRASP_INTENT] = cols
         else:
             for d in (demo_a, demo_b):
                 if d is not None and d.rate_hz != rate_hz:
                     raise UsageError(
                         f"demonstration {d.sample!r} was recorded at {d.rate_hz:g} Hz; this run is at {rate_hz:g} Hz"
                     )
-            table = np.zeros((demo_a.n_samples, 8))
+            table = np.zeros((demo_a.n_samples, TABLE_COLUMNS))
             table[:, 0:4] = demo_a.table()
             if demo_b is not None:
                 check_pair(demo_a, demo_b)

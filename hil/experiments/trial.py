@@ -21,6 +21,7 @@ TRUTH_FIELDS = [
     ("true_velocity_rad_s", "f8"),
     ("true_force_nm", "f8"),
     ("true_stiffness_nm_per_rad", "f8"),
+    ("true_in_contact", "f8"),  # 1.0 while the finger is past the contact point (issue 14)
 ]
 LOG_DTYPE = np.dtype(OUT_DTYPE.descr + TRUTH_FIELDS)
 N_OUT = len(OUT_DTYPE.names)
@@ -38,6 +39,7 @@ def _run_loop(
         log[k, N_OUT + 1] = pr.velocity_rad_s
         log[k, N_OUT + 2] = pr.contact_force_nm
         log[k, N_OUT + 3] = pr.tangent_nm_per_rad
+        log[k, N_OUT + 4] = pr.in_contact
         x = plant_measured_position(plant)
         tau = controller_tick(
             c, table, vel, acc, err, fb_x, fb_f, dob, rfob, exc, exc_ring, omega,

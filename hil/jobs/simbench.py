@@ -182,6 +182,7 @@ class SimDirectBench:
             row[n_out + 1] = rec["velocity_rad_s"]
             row[n_out + 2] = rec["contact_force_nm"]
             row[n_out + 3] = rec["tangent_nm_per_rad"]
+            row[n_out + 4] = rec["in_contact"]
             x = g.measured_position_rad - self.offset_rad
             tau = ctrl.step(x)
             # the plant is the amplifier here: always enabled, every reply fresh

@@ -6,6 +6,15 @@ Dynamics (joint side, semi-implicit Euler over sub-steps no longer than
 
     J x'' = tau(t - delay) + noise - f_contact(x - gap, x') - Fc tanh(x'/w) - B x'
 
+f_contact is the sample's law (hil.sim.samples) and is exactly zero, spring and
+damping alike, while x <= gap (the gripper open): the finger leaves the object
+freely and nothing sticks. ``in_contact`` (x > gap) is part of the ground truth.
+
+Object swaps: up to MAX_SWAPS (time, sample) entries in the record; at the first
+step whose start time reaches an entry, the plant puts that sample in if the
+finger is not in contact, and refuses (counts ``swaps_refused``, keeps the
+sample) if it is, as a person would not pull an object out of a closed gripper.
+
 The amplifier's view is motor side: counts at the motor shaft and torque at the
 motor shaft (joint torque = gear * motor torque).
 """
@@ -20,7 +29,8 @@ from numba import njit
 from pydantic import Field
 
 from hil.config import CONFIG_DIR, StrictModel, load
-from hil.sim.samples import Sample
+from hil.errors import UsageError
+from hil.sim.samples import MAX_SWAPS, Sample
 
 DEFAULT_MOTOR_PATH = CONFIG_DIR / "motor.toml"
 MAX_DELAY_PERIODS = 8
@@ -58,6 +68,13 @@ def load_plant_config(path: str | Path | None = None) -> MotorFile:
     return load(MotorFile, path or DEFAULT_MOTOR_PATH)
 
 
+CONTACT_PARAMS = (
+    "contact_scale_nm", "hardening_per_rad", "linear_k_nm_per_rad", "damping_nms_per_rad",
+    "layer_depth_rad", "core_scale_nm", "core_hardening_per_rad", "core_k_nm_per_rad",
+    "skin_force_at_depth_nm",
+)
+
+
 PLANT_DTYPE = np.dtype(
     [
         ("inertia_kgm2", "f8"),
@@ -71,10 +88,24 @@ PLANT_DTYPE = np.dtype(
         ("delay_line", "f8", (MAX_DELAY_PERIODS + 1,)),
         ("delay_idx", "i8"),
         ("gap_rad", "f8"),
+        # the sample in the gripper, in CONTACT_PARAMS order (hil.sim.samples)
         ("contact_scale_nm", "f8"),
         ("hardening_per_rad", "f8"),
         ("linear_k_nm_per_rad", "f8"),
         ("damping_nms_per_rad", "f8"),
+        ("layer_depth_rad", "f8"),
+        ("core_scale_nm", "f8"),
+        ("core_hardening_per_rad", "f8"),
+        ("core_k_nm_per_rad", "f8"),
+        ("skin_force_at_depth_nm", "f8"),
+        # object swaps: times, samples (CONTACT_PARAMS rows), progress
+        ("swap_time_s", "f8", (MAX_SWAPS,)),
+        ("swap_params", "f8", (MAX_SWAPS, len(CONTACT_PARAMS))),
+        ("n_swaps", "i8"),
+        ("swap_next", "i8"),
+        ("swaps_done", "i8"),
+        ("swaps_refused", "i8"),
+        ("sample_index", "i8"),
         ("motor_rad_per_count", "f8"),
         ("gear", "f8"),
         ("rng", "u8"),
@@ -85,11 +116,24 @@ PLANT_DTYPE = np.dtype(
         ("applied_nm", "f8"),
         ("contact_force_nm", "f8"),
         ("tangent_nm_per_rad", "f8"),
+        ("in_contact", "i8"),
         ("time_s", "f8"),
         ("encoder_frozen", "i8"),
         ("frozen_count", "i8"),
     ]
 )
+
+
+
+
+def contact_params(sample: Sample) -> np.ndarray:
+    """The sample's law as the plant record holds it (CONTACT_PARAMS order)."""
+    return np.array([
+        sample.scale_nm, sample.hardening_per_rad, sample.stiffness_at_ref_nm_per_rad,
+        sample.damping_nms_per_rad, sample.depth_rad, sample.core_scale_nm,
+        sample.core_hardening_per_rad, sample.core_stiffness_nm_per_rad or 0.0,
+        sample.skin_force_at_depth_nm,
+    ])
 
 
 def make_plant(motor: MotorConfig, plant: PlantConfig, sample: Sample, period_s: float, seed: int = 0) -> np.ndarray:
@@ -105,10 +149,8 @@ def make_plant(motor: MotorConfig, plant: PlantConfig, sample: Sample, period_s:
     r["dt_sub_s"] = period_s / n_sub
     r["delay"] = plant.actuation_delay_periods
     r["gap_rad"] = plant.contact_gap_rad
-    r["hardening_per_rad"] = sample.hardening_per_rad
-    r["contact_scale_nm"] = sample.scale_nm
-    r["linear_k_nm_per_rad"] = sample.stiffness_at_ref_nm_per_rad
-    r["damping_nms_per_rad"] = sample.damping_nms_per_rad
+    for name, value in zip(CONTACT_PARAMS, contact_params(sample), strict=True):
+        r[name] = value
     r["motor_rad_per_count"] = 2.0 * math.pi / motor.encoder_counts_per_rev
     r["gear"] = motor.gear_ratio
     # splitmix-style seeding so seeds 0, 1, 2... give unrelated streams
@@ -149,28 +191,60 @@ def _normal(r):
 
 
 @njit(cache=True)
+def _law(scale_nm, b_per_rad, k_lin_nm_per_rad, p_rad):
+    """One layer's spring force and tangent (hil.sim.samples' closed form)."""
+    if b_per_rad > 0.0:
+        fs = scale_nm * math.expm1(b_per_rad * p_rad)
+        return fs, b_per_rad * (fs + scale_nm)
+    return k_lin_nm_per_rad * p_rad, k_lin_nm_per_rad
+
+
+@njit(cache=True)
 def contact_force(r, position_rad, velocity_rad_s):
     """Object reaction (Nm, >= 0) and tangent stiffness (Nm/rad) at this state."""
     p = position_rad - r.gap_rad
-    if p <= 0.0:
+    if p <= 0.0:  # free space: no spring and no damping force
         return 0.0, 0.0
-    b = r.hardening_per_rad
-    if b > 0.0:
-        fs = r.contact_scale_nm * math.expm1(b * p)
-        tangent = b * (fs + r.contact_scale_nm)
-    else:
-        fs = r.linear_k_nm_per_rad * p
-        tangent = r.linear_k_nm_per_rad
+    if p <= r.layer_depth_rad:
+        fs, tangent = _law(r.contact_scale_nm, r.hardening_per_rad, r.linear_k_nm_per_rad, p)
+    else:  # through the skin: the core's law from the depth on
+        fc, tangent = _law(r.core_scale_nm, r.core_hardening_per_rad, r.core_k_nm_per_rad, p - r.layer_depth_rad)
+        fs = r.skin_force_at_depth_nm + fc
     f = fs + r.damping_nms_per_rad * velocity_rad_s
-    if f < 0.0:
+    if f < 0.0:  # a sample pushes, never pulls (no sticking on the way out)
         f = 0.0
     return f, tangent
+
+
+@njit(cache=True)
+def _swap_due(r):
+    """Apply (or refuse, in contact) the next scheduled object swap once its time is reached."""
+    if r.swap_next >= r.n_swaps or r.time_s < r.swap_time_s[r.swap_next] - 0.5 * r.dt_sub_s:
+        return
+    i = r.swap_next
+    r.swap_next = i + 1
+    if r.position_rad - r.gap_rad > 0.0:
+        r.swaps_refused += 1
+        return
+    row = r.swap_params[i]
+    r.contact_scale_nm = row[0]
+    r.hardening_per_rad = row[1]
+    r.linear_k_nm_per_rad = row[2]
+    r.damping_nms_per_rad = row[3]
+    r.layer_depth_rad = row[4]
+    r.core_scale_nm = row[5]
+    r.core_hardening_per_rad = row[6]
+    r.core_k_nm_per_rad = row[7]
+    r.skin_force_at_depth_nm = row[8]
+    r.swaps_done += 1
+    r.sample_index = i + 1
 
 
 @njit(cache=True)
 def plant_step(p, joint_torque_nm):
     """Advance one control period with this joint torque command."""
     r = p[0]
+    _swap_due(r)
     # delay line: the command computed now acts ``delay`` periods later
     n_line = r.delay + 1
     r.delay_line[r.delay_idx] = joint_torque_nm
@@ -197,6 +271,7 @@ def plant_step(p, joint_torque_nm):
     fc, tangent = contact_force(r, x, v)
     r.contact_force_nm = fc
     r.tangent_nm_per_rad = tangent
+    r.in_contact = 1 if x > r.gap_rad else 0
     r.time_s += dt * r.n_sub
 
 
@@ -240,6 +315,12 @@ class Truth:
     def tangent_stiffness_nm_per_rad(self) -> float:
         return float(self._rec[0]["tangent_nm_per_rad"])
 
+    @property
+    def in_contact(self) -> bool:
+        """The finger is past the contact point (penetration > 0)."""
+        return bool(self._rec[0]["in_contact"])
+
+
 
 class SimulatedGripper:
     """The plant as an amplifier sees it: motor-side torque in, encoder counts out."""
@@ -251,6 +332,54 @@ class SimulatedGripper:
         self.rec = make_plant(config.motor, config.plant, sample, period_s, seed)
         self.truth = Truth(self.rec)
         self._gear = config.motor.gear_ratio
+        self._first = sample
+        self._swap_samples: list[Sample] = []
+
+    def schedule_swaps(self, swaps: list[tuple[float, Sample]]) -> None:
+        """Put each sample in at its plant time (s), if the gripper is open then (see module docstring)."""
+        if len(swaps) > MAX_SWAPS:
+            raise UsageError(f"{len(swaps)} object swaps: the plant holds at most {MAX_SWAPS}")
+        times = [t for t, _ in swaps]
+        if any(b <= a for a, b in zip(times, times[1:], strict=False)) or (times and times[0] < self.time_s):
+            raise UsageError(f"swap times must be increasing and not before now ({self.time_s:g} s): {times}")
+        r = self.rec[0]
+        r["n_swaps"] = len(swaps)
+        r["swap_next"] = 0
+        for i, (t, s) in enumerate(swaps):
+            r["swap_time_s"][i] = t
+            r["swap_params"][i] = contact_params(s)
+        self._swap_samples = [s for _, s in swaps]
+
+    def swap_sample(self, sample: Sample) -> None:
+        """Put another object in now; refused (UsageError) while the finger touches the current one."""
+        if self.rec[0]["position_rad"] - self.rec[0]["gap_rad"] > 0.0:
+            raise UsageError(
+                f"cannot swap {self.current_sample.label!r} for {sample.label!r}: the gripper is closed on it "
+                f"(penetration {self.rec[0]['position_rad'] - self.rec[0]['gap_rad']:.4f} rad); open it first"
+            )
+        r = self.rec[0]
+        if r["swap_next"] < r["n_swaps"]:
+            raise UsageError("cannot swap by hand while scheduled swaps are pending")
+        for name, value in zip(CONTACT_PARAMS, contact_params(sample), strict=True):
+            r[name] = value
+        self._first = sample
+        r["n_swaps"] = r["swap_next"] = r["sample_index"] = 0
+        self._swap_samples = []
+
+    @property
+    def sample_index(self) -> int:
+        """Which sample is in: 0 the first, i after the i-th scheduled swap."""
+        return int(self.rec[0]["sample_index"])
+
+    @property
+    def current_sample(self) -> Sample:
+        """The sample in the gripper now."""
+        i = int(self.rec[0]["sample_index"])
+        return self._first if i == 0 else self._swap_samples[i - 1]
+
+    @property
+    def swaps_refused(self) -> int:
+        return int(self.rec[0]["swaps_refused"])
 
     def step(self, motor_torque_nm: float) -> None:
         """Advance one period with this motor-shaft torque command."""
