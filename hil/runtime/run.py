@@ -467,7 +467,7 @@ class BenchRun:
         lim = self.supervisor.cfg.limits
         rows = c.table[c.tick:c.tick + self.n_slots]
         checks = []
-        if c.mode in (ControlMode.FORCE, ControlMode.MRS):
+        if c.mode in (ControlMode.FORCE, ControlMode.MRS, ControlMode.FORCE_HANDOVER):
             f = rows[:, 3]
             bad = np.flatnonzero(np.abs(f) > lim.force_command_limit_nm)
             if bad.size:
@@ -476,7 +476,7 @@ class BenchRun:
                                f"the command asks for {abs(f[k]):.4g} Nm at t = "
                                f"{k / self.rate_hz:.4f} s (peak {np.max(np.abs(f)):.4g} Nm), "
                                f"above force_command_limit_nm = {lim.force_command_limit_nm:g}"))
-        if c.mode in (ControlMode.POSITION, ControlMode.MRS):
+        if c.mode in (ControlMode.POSITION, ControlMode.MRS, ControlMode.FORCE_HANDOVER):
             x = rows[:, 0]
             bad = np.flatnonzero((x < lim.position_min_rad) | (x > lim.position_max_rad))
             if bad.size:
