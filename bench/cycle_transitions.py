@@ -85,7 +85,7 @@ def main() -> None:
         gains = gains.model_copy(update={"handover": gains.handover.model_copy(update={"blend_s": a.blend_s})})
     cycle = GraspCycle()
     pc = load_plant_config()
-    pc = pc.model_copy(update={"plant": pc.plant.model_copy(update={"contact_gap_rad": cycle.contact_rad})})
+    pc = pc.model_copy(update={"plant": pc.plant.model_copy(update=cycle.simulated_plant())})
     samples = {**load_samples(), **load_sample_file(CHANGING_SAMPLES_PATH).samples}
     x = position_cycle_command(rate, 10.0, cycle)
     xf, f, intent = force_cycle_commands(rate, 10.0, cycle)

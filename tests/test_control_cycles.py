@@ -23,7 +23,7 @@ MIN_GRASP_S = 0.1  # a contact counts as a grasp if it lasts this long (the fina
 
 def _gripper(plant_cfg, sample, seed=1):
     cfg = plant_cfg.model_copy(update={"plant": plant_cfg.plant.model_copy(
-        update={"contact_gap_rad": CYCLE.contact_rad})})
+        update=CYCLE.simulated_plant())})
     return SimulatedGripper(cfg, sample, 1.0 / RATE_HZ, seed=seed)
 
 

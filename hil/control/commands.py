@@ -3,7 +3,8 @@ grasp-cycle versions that let go of the object (issue 14, docs/transitions.md).
 
 A grasp cycle starts open, closes onto the object, follows eq. (19) or (20) in
 contact, opens into free space and closes again. ``GraspCycle`` says where the
-object's surface is in the bench's position frame and when the gripper opens;
+object's surface is in the bench's position frame (x = 0 after zeroing at
+contact, as everywhere in the project), how far and when the gripper opens;
 the in-contact part of every command is the paper's profile at the same time t,
 so an RMSE against eq. (19)/(20) over the contact phases compares like with like.
 """
@@ -53,7 +54,7 @@ class GraspCycle:
     10 s run has five grasps and four releases.
     """
 
-    contact_rad: float = 0.15       # the object's surface in the bench's position frame
+    contact_rad: float = 0.0        # the object's surface in the bench's frame (0: zeroed there)
     open_rad: float = 0.15          # commanded free-space excursion below the surface
     open_at_s: tuple[float, ...] = (0.0, 2.0, 4.0, 6.0, 8.0)
     open_hold_s: float = 0.2
@@ -68,6 +69,18 @@ class GraspCycle:
         span = self.open_hold_s + 2 * self.ramp_s
         if any(b - a <= span for a, b in zip(times, times[1:], strict=False)):
             raise UsageError(f"grasp cycle: open phases at {times} s overlap (each takes {span:g} s)")
+
+    @property
+    def open_position_rad(self) -> float:
+        """Where the finger is while open, and where a cycle starts."""
+        return self.contact_rad - self.open_rad
+
+    def simulated_plant(self) -> dict[str, float]:
+        """The simulated plant's settings (configs/motor.toml [plant]) that put its surface at
+        ``contact_rad`` and the finger where the cycle starts, open."""
+        if self.contact_rad < 0:
+            raise UsageError(f"grasp cycle: the simulated plant needs contact_rad >= 0, got {self.contact_rad:g}")
+        return {"contact_gap_rad": self.contact_rad, "start_position_rad": self.open_position_rad}
 
     def closed_gate(self, rate_hz: float, duration_s: float) -> np.ndarray:
         """0 while fully open, 1 while closed, raised-cosine ramps between (position cycles)."""

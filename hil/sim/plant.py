@@ -56,6 +56,9 @@ class PlantConfig(StrictModel):
     actuation_delay_periods: int = Field(1, ge=0, le=MAX_DELAY_PERIODS)
     max_substep_s: float = Field(5e-5, gt=0, le=0.01)
     contact_gap_rad: float = Field(0.0, ge=0, le=3.0)
+    # where the finger is at the start; the encoder reads it (x = 0 is the plant's origin), so
+    # a negative start with no gap is a gripper zeroed at the surface and then opened
+    start_position_rad: float = Field(0.0, ge=-3.0, le=3.0)
 
 
 class MotorFile(StrictModel):
@@ -149,6 +152,8 @@ def make_plant(motor: MotorConfig, plant: PlantConfig, sample: Sample, period_s:
     r["dt_sub_s"] = period_s / n_sub
     r["delay"] = plant.actuation_delay_periods
     r["gap_rad"] = plant.contact_gap_rad
+    r["position_rad"] = plant.start_position_rad
+    r["in_contact"] = 1 if plant.start_position_rad > plant.contact_gap_rad else 0
     for name, value in zip(CONTACT_PARAMS, contact_params(sample), strict=True):
         r[name] = value
     r["motor_rad_per_count"] = 2.0 * math.pi / motor.encoder_counts_per_rev
