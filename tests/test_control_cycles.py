@@ -160,3 +160,13 @@ def test_force_handover_needs_its_three_inputs(gains):
     with pytest.raises(UsageError, match="commands differ in length: position 10000, force 10000, grasp intent 5"):
         Controller(gains, RATE_HZ, ControlMode.FORCE_HANDOVER, position_cmd_rad=f, force_cmd_nm=f,
                    grasp_intent=np.ones(5))
+
+
+def test_a_cycle_starts_open_without_a_transient(gains, plant_cfg, samples):
+    # the finger starts at rest at -0.15 rad; the controller's filters start there too, so the
+    # first 0.1 s (open hold) stays within 0.5 mrad of it (measured 0.15 mrad, half an encoder
+    # count; with the filters started at 0 an MRS replay at 2 kHz dipped to -0.30 rad, close to
+    # the -0.35 rad safety limit)
+    log, _ = _position_cycle(gains, plant_cfg, samples["sponges"])
+    first = log["true_position_rad"][: int(0.1 * RATE_HZ)]
+    assert np.max(np.abs(first - CYCLE.open_position_rad)) < 0.0005

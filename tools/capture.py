@@ -30,6 +30,9 @@ def add_subparser(subparsers) -> None:
     p.add_argument("-o", "--output", type=Path, required=True, metavar="FILE",
                    help="demonstration file to write (.mcap)")
     p.add_argument("--force", action="store_true", help="overwrite an existing output file")
+    p.add_argument("--cycle", action="store_true",
+                   help="a grasp cycle that lets go: starts open, eq. (19)/(20) in each of 5 grasps in 10 s "
+                        "(simulated bench only; docs/transitions.md)")
     p.add_argument("--bus-log", type=Path, metavar="FILE",
                    help="also log the raw CAN frames (python-can .asc or .blf; links only)")
     add_bench_args(p)
@@ -44,8 +47,11 @@ def run(args: argparse.Namespace) -> int:
     spec = bench_spec(args, jf)
     spec.bus_log = args.bus_log
     rate, duration = rate_duration(args, jf)
+    from hil.control.commands import GraspCycle
+
     out = capture(args.output, mode=args.mode, spec=spec, rate_hz=rate, duration_s=duration,
-                  zero_settings=zero_settings(args, jf), force=args.force)
+                  zero_settings=zero_settings(args, jf), force=args.force,
+                  cycle=GraspCycle() if args.cycle else None)
     _print_outcome("captured", out)
     return 0 if out.stop_reason == "completed" else 1
 

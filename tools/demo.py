@@ -21,6 +21,7 @@ EPILOG = """examples:
   hil demo --out out/demo
   hil demo --out out/demo-force --experiment force --a balloons --b wood_blocks --c erasers --force
   hil demo --out out/demo --rate-hz 2000 --link virtual      # through the runtime and a bus
+  hil demo --out out/demo-cycle --cycle                       # grasp cycles that let go (MRS only)
 """
 
 
@@ -44,6 +45,9 @@ def add_subparser(sub) -> None:
     p.add_argument("--link", default=None,
                    help="link config (configs/links/NAME.toml); default: the in-process simulated bench")
     p.add_argument("--force", action="store_true", help="overwrite files of an earlier demo in --out")
+    p.add_argument("--cycle", action="store_true",
+                   help="grasp cycles: open, close, eq. (19)/(20) in contact, open again (5 grasps in 10 s); "
+                        "MRS replays only (docs/transitions.md)")
     p.set_defaults(func=run)
 
 
@@ -59,19 +63,25 @@ def run(args) -> int:
             raise UsageError(f"unknown sample {name!r} for {role.upper()}; known: {', '.join(samples)}")
     res = run_demo(
         args.out, a=args.a, b=args.b, c=args.c, experiment=args.experiment, rate_hz=args.rate_hz,
-        duration_s=args.duration_s, seed=args.seed, link=args.link, force=args.force, **kw,
+        duration_s=args.duration_s, seed=args.seed, link=args.link, force=args.force, cycle=args.cycle, **kw,
     )
-    basis = "rmse_true" if "rmse_true" in res.rmse["adaptive"] else "rmse_measured"
-    mrs = (res.rmse["mrs-a"][basis] + res.rmse["mrs-b"][basis]) / 2
-    reduction = 100.0 * (1.0 - res.rmse["adaptive"][basis] / mrs)
-    print(f"{args.experiment} demonstrations on {args.a} (A) and {args.b} (B), replayed on {args.c} (C), "
+    kind = "grasp-cycle " if args.cycle else ""
+    print(f"{kind}{args.experiment} demonstrations on {args.a} (A) and {args.b} (B), replayed on {args.c} (C), "
           f"{args.rate_hz:g} Hz")
     print(res.table())
-    basis_text = "ground truth" if basis == "rmse_true" else "measured"
-    print(f"proposed vs mean MRS: {reduction:.0f}% lower RMSE ({basis_text})")
+    reduction = None
+    if "adaptive" in res.rmse:
+        basis = "rmse_true" if "rmse_true" in res.rmse["adaptive"] else "rmse_measured"
+        mrs = (res.rmse["mrs-a"][basis] + res.rmse["mrs-b"][basis]) / 2
+        reduction = 100.0 * (1.0 - res.rmse["adaptive"][basis] / mrs)
+        basis_text = "ground truth" if basis == "rmse_true" else "measured"
+        print(f"proposed vs mean MRS: {reduction:.0f}% lower RMSE ({basis_text})")
+    else:
+        print("MRS only: the adaptive replay of grasp cycles needs an estimator that keeps up with "
+              "contact and release (issue 14, not built yet)")
     summary = {
         "experiment": args.experiment, "rate_hz": args.rate_hz, "samples": {"A": args.a, "B": args.b, "C": args.c},
-        "rmse": res.rmse, "reduction_vs_mean_mrs_percent": reduction,
+        "cycle": args.cycle, "rmse": res.rmse, "reduction_vs_mean_mrs_percent": reduction,
         "files": {name: str(o.path) for name, o in res.outcomes.items()},
         "figures": [str(p) for p in res.figures],
     }

@@ -118,6 +118,11 @@ def controller_tick(
     """One control period; returns the joint torque reference (Nm)."""
     r = c[0]
     k = r.tick
+    if k == 0:
+        # start the position filters at the first measurement: a run that starts away from
+        # x = 0 (a grasp cycle starts open) would otherwise see a step from 0 at t = 0
+        vel[0].u_prev = x_meas_rad
+        fb_x[0].y = x_meas_rad
     v = pseudodiff_step(vel, x_meas_rad)
     a = pseudodiff_step(acc, v)
     f_dis = observer_step(dob, r.tau_prev, v)
@@ -144,6 +149,8 @@ def controller_tick(
     if r.mode == 4:  # FORCE_HANDOVER: weights and commands per tick from contact and intent
         w_pos, w_for, x_cmd, f_cmd = handover_step(r, table[k, 8], x_cmd, f_cmd, x_fb, f_fb)
     e_pos = x_cmd - x_fb
+    if k == 0:
+        err[0].u_prev = e_pos
     e_dot = pseudodiff_step(err, e_pos)
     f_ref = force_reference_nm(w_pos, w_for, r.jn, r.k_pos, r.k_vel, r.k_for, e_pos, e_dot, f_cmd, f_fb, f_dis)
     noise = excitation_step(exc, exc_ring, omega, k, f_dis)

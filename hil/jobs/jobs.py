@@ -17,7 +17,13 @@ from pathlib import Path
 
 import numpy as np
 
-from hil.control.commands import paper_force_command, paper_position_command
+from hil.control.commands import (
+    GraspCycle,
+    force_cycle_commands,
+    paper_force_command,
+    paper_position_command,
+    position_cycle_command,
+)
 from hil.control.config import DEFAULT_GAINS_PATH, GainsConfig, load_gains
 from hil.control.method import OUT_UNITS, Controller, ControlMode
 from hil.errors import RecordingError, UsageError
@@ -89,7 +95,7 @@ def _force_limit_nm(spec: BenchSpec) -> float:
     return load_safety_config(spec.safety_path).limits.force_limit_nm
 
 
-def _open_sim(spec: BenchSpec, rate_hz: float) -> tuple[SimDirectBench, dict]:
+def _open_sim(spec: BenchSpec, rate_hz: float, cycle: GraspCycle | None = None) -> tuple[SimDirectBench, dict]:
     samples = load_samples(spec.samples_path)
     if spec.sample is None:
         raise UsageError("the simulated bench needs --sample NAME (one of: "
@@ -103,6 +109,11 @@ def _open_sim(spec: BenchSpec, rate_hz: float) -> tuple[SimDirectBench, dict]:
             raise UsageError(f"--gap-rad must be >= 0, got {spec.gap_rad:g}")
         cfg = cfg.model_copy(update={"plant": cfg.plant.model_copy(
             update={"contact_gap_rad": float(spec.gap_rad)})})
+    if cycle is not None:
+        if spec.gap_rad is not None:
+            raise UsageError("--gap-rad and --cycle: a grasp cycle sets the simulated plant's gap "
+                             "and start itself (open, short of the surface)")
+        cfg = cfg.model_copy(update={"plant": cfg.plant.model_copy(update=cycle.simulated_plant())})
     sample = samples[spec.sample]
     bench = SimDirectBench(cfg, sample, rate_hz, seed=spec.seed)
     config = {"motor": cfg.motor.model_dump(), "plant": cfg.plant.model_dump(),
@@ -110,7 +121,12 @@ def _open_sim(spec: BenchSpec, rate_hz: float) -> tuple[SimDirectBench, dict]:
     return bench, config
 
 
-def _open_bench(spec: BenchSpec, rate_hz: float) -> tuple[SimDirectBench, dict]:
+def _open_bench(spec: BenchSpec, rate_hz: float, cycle: GraspCycle | None = None
+                ) -> tuple[SimDirectBench, dict]:
+    if cycle is not None and not spec.simulated_direct:
+        raise UsageError("--cycle runs on the in-process simulated bench only: over a link the "
+                         "gripper would first have to be opened short of the object, which no "
+                         "job does yet (docs/transitions.md)")
     if spec.simulated_direct:
         if spec.bus_log is not None:
             raise UsageError("--bus-log: the in-process simulated bench has no bus; give a "
@@ -118,7 +134,7 @@ def _open_bench(spec: BenchSpec, rate_hz: float) -> tuple[SimDirectBench, dict]:
         if spec.channel is not None or spec.watchdog_ms is not None:
             raise UsageError("--channel/--watchdog-ms: the in-process simulated bench has no "
                              "link and no amplifier; give a --link too")
-        return _open_sim(spec, rate_hz)
+        return _open_sim(spec, rate_hz, cycle)
     from hil.jobs.linkbench import open_link_bench  # needs hil.runtime and hil.drivers
 
     return open_link_bench(spec, rate_hz)
@@ -200,10 +216,45 @@ def zero(spec: BenchSpec, settings: ZeroSettings, *, rate_hz: float = 2000.0) ->
             close()
 
 
+def _cycle_meta(cycle: GraspCycle) -> dict:
+    return {k: (list(v) if isinstance(v, tuple) else v) for k, v in asdict(cycle).items()}
+
+
+def demo_cycle(rec: Recording) -> GraspCycle | None:
+    """The grasp cycle a demonstration file was captured with (``hil capture --cycle``), or None."""
+    meta = rec.metadata.get("cycle")
+    if not meta:
+        return None
+    return GraspCycle(**{k: (tuple(v) if isinstance(v, list) else v) for k, v in meta.items()})
+
+
+def _commands(mode: str, gains: GainsConfig, rate_hz: float, duration_s: float, cycle: GraspCycle | None):
+    """(controller, position reference, force reference, command text) of a capture."""
+    if cycle is None:
+        if mode == "position":
+            ref_x = paper_position_command(rate_hz, duration_s)
+            return (Controller(gains, rate_hz, ControlMode.POSITION, position_cmd_rad=ref_x), ref_x,
+                    np.zeros_like(ref_x), "paper eq. (19)")
+        ref_f = paper_force_command(rate_hz, duration_s)
+        return (Controller(gains, rate_hz, ControlMode.FORCE, force_cmd_nm=ref_f), np.zeros_like(ref_f),
+                ref_f, "paper eq. (20)")
+    if mode == "position":
+        ref_x = position_cycle_command(rate_hz, duration_s, cycle)
+        return (Controller(gains, rate_hz, ControlMode.POSITION, position_cmd_rad=ref_x), ref_x,
+                np.zeros_like(ref_x), "grasp cycle: eq. (19) in contact, open in between")
+    x, f, intent = force_cycle_commands(rate_hz, duration_s, cycle)
+    ctrl = Controller(gains, rate_hz, ControlMode.FORCE_HANDOVER, position_cmd_rad=x, force_cmd_nm=f,
+                      grasp_intent=intent)
+    # the reference: eq. (20) while the demonstration means to hold the object, 0 while it lets go
+    return ctrl, np.zeros_like(f), f * intent, ("grasp cycle: eq. (20) in contact under force control, "
+                                                "position control to approach and release")
+
+
 def capture(out: str | Path, *, mode: str, spec: BenchSpec, rate_hz: float = 2000.0,
             duration_s: float = 10.0, zero_settings: ZeroSettings | None = None,
-            force: bool = False, progress: bool | None = None) -> JobOutcome:
-    """A position- or force-control demonstration with the paper's command, eq. (19)/(20)."""
+            force: bool = False, progress: bool | None = None, cycle: GraspCycle | None = None) -> JobOutcome:
+    """A position- or force-control demonstration with the paper's command, eq. (19)/(20),
+    or (``cycle``) the grasp-cycle version that lets go (hil.control.commands)."""
     if mode not in ("position", "force"):
         raise UsageError(f"capture mode must be position or force, got {mode!r}")
     if not duration_s > 0:
@@ -213,22 +264,19 @@ def capture(out: str | Path, *, mode: str, spec: BenchSpec, rate_hz: float = 200
     out = Path(out)
     if out.exists() and not force:
         raise RecordingError(f"{out} already exists; pass --force to overwrite it")
-    if mode == "position":
-        ref_x = paper_position_command(rate_hz, duration_s)
-        ref_f = np.zeros_like(ref_x)
-        ctrl = Controller(gains, rate_hz, ControlMode.POSITION, position_cmd_rad=ref_x)
-    else:
-        ref_f = paper_force_command(rate_hz, duration_s)
-        ref_x = np.zeros_like(ref_f)
-        ctrl = Controller(gains, rate_hz, ControlMode.FORCE, force_cmd_nm=ref_f)
+    if cycle is not None and zero_settings is not None:
+        raise UsageError("--zero and --cycle: zeroing ends at the surface, a grasp cycle starts "
+                         "open short of it; zero first, then capture the cycle")
+    ctrl, ref_x, ref_f, command = _commands(mode, gains, rate_hz, duration_s, cycle)
     limit = _force_limit_nm(spec)
-    bench, config = _open_bench(spec, rate_hz)
+    bench, config = _open_bench(spec, rate_hz, cycle)
     try:
         z = bench.zero(zero_settings, gains) if zero_settings is not None else None
         meta = _metadata(spec, gains, rate_hz, mode, bench, config, {
-            "command": "paper eq. (19)" if mode == "position" else "paper eq. (20)",
+            "command": command,
             "duration_s": float(duration_s),
             "zero": None if z is None else asdict(z),
+            "cycle": None if cycle is None else _cycle_meta(cycle),
         })
         writer = JobWriter(out, kind="demonstration", metadata=meta, channels=bench.dtype,
                            units=_units(bench.dtype), reference_position_rad=ref_x,
@@ -276,6 +324,13 @@ def replay(out: str | Path, demo_paths: list[str | Path], *, spec: BenchSpec,
             raise UsageError(f"the output {out} is one of the demonstrations")
     if out.exists() and not force:
         raise RecordingError(f"{out} already exists; pass --force to overwrite it")
+    cycles = [demo_cycle(r) for r in recs]
+    if len(cycles) == 2 and cycles[0] != cycles[1]:
+        raise UsageError(f"{recs[0].path} and {recs[1].path} were captured with different grasp cycles")
+    cycle = cycles[0]
+    if cycle is not None and method == "adaptive":
+        raise UsageError("the adaptive replay of grasp cycles needs an estimator that keeps up with "
+                         "contact and release (issue 14, not built yet); replay one demonstration (MRS)")
     gains = _gains(spec)
     rate_hz = demos[0].rate_hz
     gains.check_rate(rate_hz)
@@ -299,10 +354,14 @@ def replay(out: str | Path, demo_paths: list[str | Path], *, spec: BenchSpec,
     ref_x = recs[0].channel("ref_position_rad")
     ref_f = recs[0].channel("ref_force_nm")
     limit = _force_limit_nm(spec)
-    bench, config = _open_bench(spec, rate_hz)
+    if cycle is not None and zero_settings is not None:
+        raise UsageError("--zero and a grasp-cycle demonstration: zeroing ends at the surface, the "
+                         "cycle starts open short of it")
+    bench, config = _open_bench(spec, rate_hz, cycle)
     try:
         z = bench.zero(zero_settings, gains) if zero_settings is not None else None
         meta = _metadata(spec, gains, rate_hz, method, bench, config, {
+            "cycle": None if cycle is None else _cycle_meta(cycle),
             "demo_mode": demos[0].mode,
             "requested_mode": requested,
             "duration_s": demos[0].duration_s,
