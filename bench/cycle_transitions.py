@@ -38,7 +38,7 @@ def _summary(log, rate_hz, cycle, f_cmd=None, blend_s=0.0):
     exc = [cycle.contact_rad - log["true_position_rad"][b1:a2].min() for (_, b1), (a2, _) in zip(g, g[1:],
                                                                                                     strict=False)]
     free = log["true_in_contact"] < 0.5
-    out = {"grasps": len(g), "min_excursion_rad": min(exc),
+    out = {"grasps": len(g), "min_excursion_rad": min(exc) if exc else float("nan"),
            "max_free_force_nm": float(log["true_force_nm"][free].max())}
     if f_cmd is not None:
         w = log["w_for"]

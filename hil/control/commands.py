@@ -20,6 +20,9 @@ from hil.errors import UsageError
 
 POSITION_AMPLITUDE_RAD = math.pi / 9.0
 FORCE_AMPLITUDE_NM = 0.2
+# Below this loop rate the release of a grasp throws the simulated finger into a free-space
+# oscillation of up to +-0.8 rad (1 kHz) that hits the object again (docs/transitions.md).
+MIN_CYCLE_RATE_HZ = 1500.0
 
 
 def _times(rate_hz: float, duration_s: float) -> np.ndarray:
@@ -74,6 +77,15 @@ class GraspCycle:
     def open_position_rad(self) -> float:
         """Where the finger is while open, and where a cycle starts."""
         return self.contact_rad - self.open_rad
+
+    def check_rate(self, rate_hz: float) -> None:
+        """Refuse loop rates at which letting go is not under control (MIN_CYCLE_RATE_HZ)."""
+        if rate_hz < MIN_CYCLE_RATE_HZ:
+            raise UsageError(
+                f"grasp cycles at {rate_hz:g} Hz: below {MIN_CYCLE_RATE_HZ:g} Hz the release throws the "
+                f"finger into a free-space oscillation (DOB cutoff x period near 1; docs/transitions.md); "
+                f"use a rate >= {MIN_CYCLE_RATE_HZ:g} Hz"
+            )
 
     def simulated_plant(self) -> dict[str, float]:
         """The simulated plant's settings (configs/motor.toml [plant]) that put its surface at

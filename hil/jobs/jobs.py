@@ -267,6 +267,8 @@ def capture(out: str | Path, *, mode: str, spec: BenchSpec, rate_hz: float = 200
     if cycle is not None and zero_settings is not None:
         raise UsageError("--zero and --cycle: zeroing ends at the surface, a grasp cycle starts "
                          "open short of it; zero first, then capture the cycle")
+    if cycle is not None:
+        cycle.check_rate(rate_hz)
     ctrl, ref_x, ref_f, command = _commands(mode, gains, rate_hz, duration_s, cycle)
     limit = _force_limit_nm(spec)
     bench, config = _open_bench(spec, rate_hz, cycle)
