@@ -43,6 +43,7 @@ _NAMED_UNITS: dict[str, str] = {
     "est_ok": "bool",
     "est_status": "enum",
     "true_in_contact": "bool",
+    "w_for": "1",
     "den": "N m",
     "tick": "count",
     "seq": "count",
