@@ -380,7 +380,6 @@ class BenchRun:
         tel = drv.telemetry
         step = self.controller.step
         out = self.controller.out
-        out0 = out[0]
         out_f = out.view(np.float64).reshape(R.N_OUT)
         check = self.supervisor.check
         lap = sched.lap
@@ -402,7 +401,7 @@ class BenchRun:
             seq = tel.seq_echo
             fresh = tel.fresh
             tau = step(x)
-            code = check(i * period, x, seq, fresh, tel.enabled, out0, tau)
+            code = check(i * period, x, seq, fresh, tel.enabled, out, tau)
             lap(0)
             # -- io
             if code:
@@ -468,7 +467,7 @@ class BenchRun:
         lim = self.supervisor.cfg.limits
         rows = c.table[c.tick:c.tick + self.n_slots]
         checks = []
-        if c.mode in (ControlMode.FORCE, ControlMode.MRS):
+        if c.mode in (ControlMode.FORCE, ControlMode.MRS, ControlMode.FORCE_HANDOVER):
             f = rows[:, 3]
             bad = np.flatnonzero(np.abs(f) > lim.force_command_limit_nm)
             if bad.size:
@@ -477,7 +476,7 @@ class BenchRun:
                                f"the command asks for {abs(f[k]):.4g} Nm at t = "
                                f"{k / self.rate_hz:.4f} s (peak {np.max(np.abs(f)):.4g} Nm), "
                                f"above force_command_limit_nm = {lim.force_command_limit_nm:g}"))
-        if c.mode in (ControlMode.POSITION, ControlMode.MRS):
+        if c.mode in (ControlMode.POSITION, ControlMode.MRS, ControlMode.FORCE_HANDOVER):
             x = rows[:, 0]
             bad = np.flatnonzero((x < lim.position_min_rad) | (x > lim.position_max_rad))
             if bad.size:
@@ -497,7 +496,7 @@ class BenchRun:
         of ms the first time) before the amplifier is enabled and its watchdog runs."""
         twin = copy.deepcopy(self.controller)
         tau = type(twin).step(twin, float(self.driver.telemetry.position_rad))
-        self.supervisor.check(0.0, 0.0, -2, True, True, twin.out[0], tau)
+        self.supervisor.check(0.0, 0.0, -2, True, True, twin.out, tau)
         self.supervisor.reset()
 
     def _stop_motor_now(self) -> None:
