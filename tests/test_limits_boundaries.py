@@ -1,7 +1,8 @@
 """Sign and boundary of every limit and timer: negative values trip like positive ones,
 a value exactly at a limit is inside it, each timer trips exactly at its threshold.
 
-Host side: the supervisor (hil.runtime.supervisor). Device side: the simulated
+Host side: the supervisor (hil.runtime.supervisor, its physical limits in the compiled
+hil.safety.limits.physical_check). Device side: the simulated
 amplifier's torque limit, position window and watchdog (hil.sim.amplifier), on a fake
 clock so "exactly at" is exact.
 """
@@ -30,12 +31,14 @@ LIMITS = dict(force_limit_nm=2.0, force_command_limit_nm=3.0, torque_limit_nm=4.
 
 
 def _out(**fields):
-    rec = np.zeros(1, OUT_DTYPE)[0]
+    """The controller's one-element output record array, as Controller.out."""
+    arr = np.zeros(1, OUT_DTYPE)
+    rec = arr[0]
     rec["est_ok"] = 1.0
     rec["est_status"] = 1.0
     for k, v in fields.items():
         rec[k] = v
-    return rec
+    return arr
 
 
 def _sup(**kw):

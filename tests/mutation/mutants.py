@@ -42,6 +42,7 @@ EST = "hil/estimation/impedance.py"
 OBS = "hil/control/observers.py"
 METHOD = "hil/control/method.py"
 SUP = "hil/runtime/supervisor.py"
+LIMITS = "hil/safety/limits.py"
 AMP = "hil/sim/amplifier.py"
 PLANT_PY = "hil/sim/plant.py"
 RUN = "hil/runtime/run.py"
@@ -112,16 +113,17 @@ MUTANTS: tuple[Mutant, ...] = (
     Mutant("blend-beta-not-one-minus-alpha", METHOD, "beta = 1.0 - alpha", "beta = 1.0 + alpha",
            CLOSED_LOOP, "eq. (14)"),
     # --- supervisor
-    Mutant("supervisor-torque-abs-dropped", SUP, "abs(tau_nm) > self._tau_lim", "tau_nm > self._tau_lim",
-           SUPERVISOR, "issue: a -20 N m command never shown to trip", ci=True),
-    Mutant("supervisor-force-abs-dropped", SUP, 'abs(out["f_rfob_nm"]) > self._f_lim',
-           'out["f_rfob_nm"] > self._f_lim', SUPERVISOR, "issue: negative reaction force"),
-    Mutant("supervisor-force-command-abs-dropped", SUP, 'abs(out["f_cmd_nm"]) > self._fcmd_lim',
-           'out["f_cmd_nm"] > self._fcmd_lim', SUPERVISOR, "negative force command"),
-    Mutant("supervisor-position-min-open", SUP, "not self._x_min <= position_rad",
-           "not self._x_min < position_rad", SUPERVISOR, "exactly at the lower limit is inside"),
-    Mutant("supervisor-position-max-open", SUP, "position_rad <= self._x_max:", "position_rad < self._x_max:",
-           SUPERVISOR, "exactly at the upper limit is inside"),
+    Mutant("supervisor-torque-abs-dropped", LIMITS, "if abs(tau_nm) > s.torque_limit_nm:",
+           "if tau_nm > s.torque_limit_nm:", SUPERVISOR, "issue: a -20 N m command never shown to trip",
+           ci=True),
+    Mutant("supervisor-force-abs-dropped", LIMITS, "if abs(o.f_rfob_nm) > s.force_limit_nm:",
+           "if o.f_rfob_nm > s.force_limit_nm:", SUPERVISOR, "issue: negative reaction force"),
+    Mutant("supervisor-force-command-abs-dropped", LIMITS, "if abs(o.f_cmd_nm) > s.force_command_limit_nm:",
+           "if o.f_cmd_nm > s.force_command_limit_nm:", SUPERVISOR, "negative force command"),
+    Mutant("supervisor-position-min-open", LIMITS, "s.position_min_rad <= position_rad",
+           "s.position_min_rad < position_rad", SUPERVISOR, "exactly at the lower limit is inside"),
+    Mutant("supervisor-position-max-open", LIMITS, "position_rad <= s.position_max_rad)",
+           "position_rad < s.position_max_rad)", SUPERVISOR, "exactly at the upper limit is inside"),
     Mutant("supervisor-telemetry-timeout-late", SUP, "self._not_fresh >= self._timeout_ticks",
            "self._not_fresh > self._timeout_ticks", SUPERVISOR, "trip at the N-th tick without telemetry"),
     Mutant("supervisor-stale-late", SUP, "self._same_seq >= self._stale_ticks",
@@ -131,7 +133,8 @@ MUTANTS: tuple[Mutant, ...] = (
            "issue: estimator-health timer boundary ('longer than')", ci=True),
     Mutant("supervisor-warmup-boundary", SUP, "self.check_estimator and t_s >= self._warmup_s",
            "self.check_estimator and t_s > self._warmup_s", SUPERVISOR, "estimator checks from the warm-up on"),
-    Mutant("supervisor-disabled-check-removed", SUP, "elif not enabled:", "elif False:", SUPERVISOR + STOPS,
+    Mutant("supervisor-disabled-check-removed", SUP, "if code == 0 and not enabled:", "if False:",
+           SUPERVISOR + STOPS,
            "amplifier_disabled as a stop reason"),
     # --- runtime and driver: stop reasons and refusals
     Mutant("run-link-lost-classified-as-exception", RUN, "return Trip.LINK_LOST, str(exc)",
