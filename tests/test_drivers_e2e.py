@@ -66,8 +66,8 @@ class SimAmp:
             return self.proc.returncode, self.stderr
         if self.proc.poll() is None:
             self.proc.send_signal(signal.SIGTERM)
-        try:
-            rc = self.proc.wait(timeout=10)
+        try:  # (a loaded VM took > 10 s to let it finish its exit)
+            rc = self.proc.wait(timeout=60)
         except subprocess.TimeoutExpired:
             self.proc.kill()
             rc = self.proc.wait(timeout=5)

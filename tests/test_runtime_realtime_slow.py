@@ -108,19 +108,20 @@ def test_lost_telemetry_over_slcan_in_real_time_stops_with_the_torque_off(tmp_pa
     cfg = SchedulerConfig(scheduler=LoopConfig(rate_hz=RATE, max_consecutive_late_s=20.0),
                           realtime=RealtimeConfig(mode="best_effort"))
     path = tmp_path / "mute.raw"
-    # the amplifier falls silent 1.5 s after it started (device time)
+    # the amplifier falls silent 4 s after it started (device time, on the wall clock from
+    # its start): at 1.5 s, a loaded VM (load average 12) had not yet connected the host
     with SimAmpProcess("slcan", rate_hz=RATE, time_mode="realtime", sample=SAMPLE,
                        watchdog_ms=500.0, torque_limit_nm=AMP_TORQUE_LIMIT_NM, cpus=[0],
-                       rt_priority=30, inject="mute_after_s=1.5") as amp:
+                       rt_priority=30, inject="mute_after_s=4.0") as amp:
         drv = AmplifierDriver.from_link(amp.link, rate_hz=RATE, telemetry_timeout_s=0.3,
                                         exchange_timeout_s=0.15, reply_timeout_s=5.0)
-        run = BenchRun(drv, position_controller(), rate_hz=RATE, duration_s=5.0,
+        run = BenchRun(drv, position_controller(), rate_hz=RATE, duration_s=8.0,
                        supervisor=Supervisor(load_safety_config(), RATE),
                        recorder=RawRecordWriter(path), scheduler_cfg=cfg, link=amp.link)
         res = run.run()
     assert res.stop_reason == "telemetry_timeout", res.stop_detail
     assert "DISABLE sent" in res.stop_detail
-    assert 0.2 < res.n_ticks / RATE < 1.6
+    assert 0.2 < res.n_ticks / RATE < 4.1
     assert "torque free: True" in amp.stderr
     records, stop = read_raw_records(path)
     assert len(records) == res.n_ticks and stop["stop_reason"] == "telemetry_timeout"
