@@ -7,6 +7,7 @@ Examples::
     hil protocol dbc --node-id 3 --output node3.dbc
     hil protocol vectors [--check]   # firmware_protocol/vectors/golden.json
     hil protocol docs [--check]      # generated tables of docs/protocol.md
+    hil protocol csource [--check]   # the C codec firmware_protocol/c/hgp_codec.[ch]
     hil protocol decode 0160e31600000000 --can-id 0x061
     hil protocol decode 0703010160e316010101031bc300 --serial
 """
@@ -38,6 +39,11 @@ def add_subparser(subparsers: Any) -> None:
     v.add_argument("--check", action="store_true", help="exit 1 if the file is stale")
     v.add_argument("--output", type=Path, default=None, help="path (default: the shipped file)")
     v.set_defaults(func=_vectors)
+    cs = sub.add_parser("csource", help="write the C codec generated from the definitions")
+    cs.add_argument("--check", action="store_true", help="exit 1 if the files are stale")
+    cs.add_argument("--output", type=Path, default=None,
+                    help="directory (default: firmware_protocol/c)")
+    cs.set_defaults(func=_csource)
     g = sub.add_parser("docs", help="rewrite the generated tables of docs/protocol.md")
     g.add_argument("--check", action="store_true", help="exit 1 if the tables are stale")
     g.set_defaults(func=_docs)
@@ -78,6 +84,23 @@ def _vectors(args: argparse.Namespace) -> int:
         return 1
     vectors.write_vectors(path)
     print(f"wrote {path}")
+    return 0
+
+
+def _csource(args: argparse.Namespace) -> int:
+    from firmware_protocol import cgen
+
+    directory = args.output or cgen.C_DIR
+    if args.check:
+        stale = cgen.stale_c_sources(directory)
+        if not stale:
+            print(f"{directory}: generated C codec up to date")
+            return 0
+        names = ", ".join(str(p) for p in stale)
+        print(f"{names}: STALE; regenerate with 'hil protocol csource'", file=sys.stderr)
+        return 1
+    for path in cgen.write_c_sources(directory):
+        print(f"wrote {path}")
     return 0
 
 
