@@ -193,3 +193,22 @@ int hgp_deframer_byte(hgp_deframer_t *d, uint8_t byte, hgp_serial_msg_t *msg)
     }
     return 0;
 }
+
+size_t hgp_deframer_feed(hgp_deframer_t *d, const uint8_t *data, size_t len,
+                         hgp_serial_msg_t *out, size_t max_out)
+{
+    size_t i, n = 0;
+    hgp_serial_msg_t spare;
+    for (i = 0; i < len; i++)
+        if (hgp_deframer_byte(d, data[i], n < max_out ? &out[n] : &spare) && n < max_out) n++;
+    return n;
+}
+
+size_t hgp_deframer_size(void) { return sizeof(hgp_deframer_t); }
+
+uint32_t hgp_deframer_count(const hgp_deframer_t *d, int reason)
+{
+    if (reason == HGP_OK) return d->frames_ok;
+    if (reason < 0 && -reason <= HGP_N_REASONS) return d->rejected[-reason];
+    return 0;
+}

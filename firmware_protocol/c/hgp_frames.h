@@ -51,6 +51,13 @@ typedef struct hgp_serial_msg {
 void hgp_deframer_init(hgp_deframer_t *d);
 /* 1 if byte completed a good frame (written to *msg), else 0. */
 int hgp_deframer_byte(hgp_deframer_t *d, uint8_t byte, hgp_serial_msg_t *msg);
+/* Feed a chunk; up to max_out good frames go to out[]; returns how many. Frames beyond
+ * max_out are counted in frames_ok but lost: give room for len / 6 + 1. */
+size_t hgp_deframer_feed(hgp_deframer_t *d, const uint8_t *data, size_t len,
+                         hgp_serial_msg_t *out, size_t max_out);
+size_t hgp_deframer_size(void);
+/* Count of segments rejected with this (negative) reason; HGP_OK gives frames_ok. */
+uint32_t hgp_deframer_count(const hgp_deframer_t *d, int reason);
 
 #ifdef __cplusplus
 }

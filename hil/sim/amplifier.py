@@ -99,6 +99,22 @@ class Plant(Protocol):
 Outgoing = tuple[MessageType, bytes, bool]  # (type, payload, corrupted)
 
 
+def initial_params(cfg: AmplifierConfig, protocol_major: int = PROTOCOL_VERSION_MAJOR,
+                   protocol_minor: int = PROTOCOL_VERSION_MINOR) -> dict[int, float]:
+    """The parameter table at power-up, in wire units (PARAMS), from the config (shared by
+    the Python amplifier and the C core behind ``--firmware c``)."""
+    params: dict[int, float] = {int(pid): spec.default for pid, spec in PARAMS.items()}
+    params[ParamId.WATCHDOG_TIMEOUT_US] = round(cfg.effective_watchdog_s() * 1e6)
+    params[ParamId.TORQUE_LIMIT_NM] = cfg.torque_limit_nm
+    params[ParamId.POSITION_LIMIT_MIN_COUNTS] = math.floor(cfg.position_min_rad / JOINT_RAD_PER_COUNT)
+    params[ParamId.POSITION_LIMIT_MAX_COUNTS] = math.ceil(cfg.position_max_rad / JOINT_RAD_PER_COUNT)
+    params[ParamId.HEARTBEAT_PERIOD_MS] = round(1000.0 / cfg.heartbeat_hz)
+    params[ParamId.SERIAL_NUMBER] = cfg.serial_number & 0x7FFFFFFF
+    params[ParamId.PROTOCOL_VERSION] = protocol_major * 256 + protocol_minor
+    params[ParamId.ENCODER_COUNTS_PER_REV] = COUNTS_PER_REV
+    return params
+
+
 class SimulatedAmplifier:
     """Protocol state machine, watchdog, limits, faults, heartbeat and parameters."""
 
@@ -126,17 +142,7 @@ class SimulatedAmplifier:
         self.period_us = round(self.period_s * 1e6)
         self._max_catch_up = max(1, round(MAX_CATCH_UP_S / self.period_s))
         # the parameter table, in wire units (PARAMS), initialised from the config
-        self.params: dict[int, float] = {int(pid): spec.default for pid, spec in PARAMS.items()}
-        self.params[ParamId.WATCHDOG_TIMEOUT_US] = round(cfg.effective_watchdog_s() * 1e6)
-        self.params[ParamId.TORQUE_LIMIT_NM] = cfg.torque_limit_nm
-        self.params[ParamId.POSITION_LIMIT_MIN_COUNTS] = math.floor(
-            cfg.position_min_rad / JOINT_RAD_PER_COUNT)
-        self.params[ParamId.POSITION_LIMIT_MAX_COUNTS] = math.ceil(
-            cfg.position_max_rad / JOINT_RAD_PER_COUNT)
-        self.params[ParamId.HEARTBEAT_PERIOD_MS] = round(1000.0 / cfg.heartbeat_hz)
-        self.params[ParamId.SERIAL_NUMBER] = cfg.serial_number & 0x7FFFFFFF
-        self.params[ParamId.PROTOCOL_VERSION] = protocol_major * 256 + protocol_minor
-        self.params[ParamId.ENCODER_COUNTS_PER_REV] = COUNTS_PER_REV
+        self.params = initial_params(cfg, protocol_major, protocol_minor)
         self._apply_params()
         # state
         self.state = DeviceState.DISABLED
@@ -216,24 +222,31 @@ class SimulatedAmplifier:
             self.watchdog_trips += 1
             self._fault(FaultCode.WATCHDOG_TIMEOUT, round((now - self._last_cmd_wall) * 1e6))
         if self.time_mode == "realtime":
-            behind = 0
-            while now >= self._next_step_wall:
-                behind += 1
-                if behind > self._max_catch_up:
-                    self.realtime_overruns += 1
-                    self._next_step_wall = now + self.period_s
-                    break
-                self._step()
-                self._next_step_wall += self.period_s
+            self._run_realtime(now)
         if self._link_up and now >= self._next_heartbeat:
             self._send_heartbeat()
             self._next_heartbeat = now + self.heartbeat_period_s
-        if self._delayed:
-            while self._delayed and self._delayed[0][0] <= now:
-                _, t, p, bad = self._delayed.popleft()
-                if not self.muted:
-                    self.outbox.append((t, p, bad))
-                    self.tx_frames += 1
+        self._release_delayed(now)
+
+    def _run_realtime(self, now: float) -> None:
+        """Step the plant for every period the wall clock has passed (catch-up bounded)."""
+        behind = 0
+        while now >= self._next_step_wall:
+            behind += 1
+            if behind > self._max_catch_up:
+                self.realtime_overruns += 1
+                self._next_step_wall = now + self.period_s
+                break
+            self._step()
+            self._next_step_wall += self.period_s
+
+    def _release_delayed(self, now: float) -> None:
+        """Frames held by an injected delay whose time has come go to the outbox."""
+        while self._delayed and self._delayed[0][0] <= now:
+            _, t, p, bad = self._delayed.popleft()
+            if not self.muted:
+                self.outbox.append((t, p, bad))
+                self.tx_frames += 1
 
     def next_deadline(self, now_s: float) -> float:
         """Latest wall time by which :meth:`poll` must run again."""

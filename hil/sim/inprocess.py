@@ -25,9 +25,10 @@ import can
 from hil.drivers.amplifier import AmplifierDriver
 from hil.drivers.transports import CanTransport
 from hil.sim.amp_config import AmplifierConfig
-from hil.sim.amplifier import Plant, SimulatedAmplifier
+from hil.sim.amplifier import Plant
+from hil.sim.c_amplifier import amplifier_class
 from hil.sim.faults import FaultInjection
-from hil.sim.ports import AmpServer, BusPort
+from hil.sim.ports import AmpServer, BusPort, accept_broadcast
 
 _channel_ids = itertools.count(1)
 
@@ -68,7 +69,9 @@ class InProcessAmplifier:
         clock: Callable[[], float] | None = None,
         channel: str | None = None,
         protocol_major: int | None = None,
+        firmware: str = "python",
     ) -> None:
+        """``firmware``: "python" (SimulatedAmplifier) or "c" (the C reference core)."""
         cfg = config or AmplifierConfig()
         if rate_hz is not None:
             cfg = cfg.model_copy(update={"rate_hz": rate_hz})
@@ -79,12 +82,14 @@ class InProcessAmplifier:
             kw["clock"] = clock
         if protocol_major is not None:
             kw["protocol_major"] = protocol_major
-        self.amp = SimulatedAmplifier(self.plant, cfg, time_mode=time_mode, inject=inject, **kw)
+        self.amp = amplifier_class(firmware)(self.plant, cfg, time_mode=time_mode, inject=inject,
+                                             **kw)
         self.channel = channel or f"hil-sim-{next(_channel_ids)}"
         self.node_id = cfg.node_id
-        self.server = AmpServer(
-            self.amp, BusPort(can.Bus(interface="virtual", channel=self.channel), cfg.node_id)
-        )
+        port = BusPort(can.Bus(interface="virtual", channel=self.channel), cfg.node_id)
+        if firmware == "c":
+            accept_broadcast(port)
+        self.server = AmpServer(self.amp, port)
         self.threaded = threaded
         if threaded:
             self.server.start()

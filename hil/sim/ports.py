@@ -31,6 +31,7 @@ import can
 
 from firmware_protocol.can_ids import can_id
 from firmware_protocol.enums import MessageType
+from firmware_protocol.messages import MESSAGES
 from hil.drivers.canmsg import FrameMessage
 from hil.sim.amplifier import SimulatedAmplifier
 
@@ -71,11 +72,28 @@ class DevicePort:
 
 
 class CanIdMap:
-    """Arbitration id <-> MessageType for one node, built once."""
+    """Arbitration id <-> MessageType for one node, built once. ``broadcast``: also receive
+    the node-0 ids of the messages that may be broadcast (QUICK_STOP, IDENTITY_REQUEST)."""
 
-    def __init__(self, node_id: int) -> None:
+    def __init__(self, node_id: int, broadcast: bool = False) -> None:
+        self.node_id = node_id
         self.tx = {t: can_id(t, node_id) for t in MessageType}
         self.rx = {v: k for k, v in self.tx.items()}
+        if broadcast:
+            for t in MessageType:
+                if MESSAGES[t].broadcast_ok:
+                    self.rx[can_id(t, 0)] = t
+
+
+def accept_broadcast(port: DevicePort) -> DevicePort:
+    """Make a CAN or serial port deliver broadcast frames (node 0) too (the C core's
+    behaviour, as docs/protocol.md requires)."""
+    ids = getattr(port, "ids", None)
+    if isinstance(ids, CanIdMap):
+        port.ids = CanIdMap(ids.node_id, broadcast=True)
+    if hasattr(port, "accept_broadcast"):
+        port.accept_broadcast = True
+    return port
 
 
 class BusPort(DevicePort):

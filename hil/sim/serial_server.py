@@ -8,6 +8,9 @@ deframer rejects (CRC, length) are counted and ignored, as the firmware does.
 
 from __future__ import annotations
 
+from collections.abc import Callable
+from typing import Any
+
 from firmware_protocol.enums import MessageType
 from firmware_protocol.serial_framing import Deframer, frame
 from hil.sim.ports import DevicePort, Frame, PtyPair
@@ -16,12 +19,17 @@ from hil.sim.ports import DevicePort, Frame, PtyPair
 class SerialServer(DevicePort):
     """Serve the serial framing on the master side of a pty; ``path`` is the host's end."""
 
-    def __init__(self, node_id: int = 1) -> None:
+    def __init__(self, node_id: int = 1, *, deframer: Any = None,
+                 framer: Callable[[MessageType, int, bytes], bytes] | None = None) -> None:
+        """``deframer`` / ``framer``: another implementation of the framing (the C core's,
+        firmware_protocol.clib, under ``--firmware c``)."""
         self.node_id = node_id
         self.pty = PtyPair()
         self.path = self.pty.path
         self.description = f"serial amplifier on {self.path}"
-        self.deframer = Deframer()
+        self.deframer = deframer if deframer is not None else Deframer()
+        self._frame = framer or frame
+        self.accept_broadcast = False
         self.foreign = 0
 
     def fds(self) -> list[int]:
@@ -33,18 +41,18 @@ class SerialServer(DevicePort):
             return []
         out: list[Frame] = []
         for t, node, payload in self.deframer.feed(data):
-            if node == self.node_id:
+            if node == self.node_id or (node == 0 and self.accept_broadcast):
                 out.append((t, payload))
             else:
                 self.foreign += 1
         return out
 
     def write_frame(self, msg_type: MessageType, payload: bytes) -> None:
-        self.pty.write(frame(msg_type, self.node_id, payload))
+        self.pty.write(self._frame(msg_type, self.node_id, payload))
 
     def write_corrupt(self, msg_type: MessageType, payload: bytes) -> None:
         # one flipped bit in the middle of the frame: the host's CRC check must reject it
-        data = bytearray(frame(msg_type, self.node_id, payload))
+        data = bytearray(self._frame(msg_type, self.node_id, payload))
         data[len(data) // 2] ^= 0x10
         self.pty.write(bytes(data))
 

@@ -56,13 +56,17 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
                    help="after answering, poll this long before sleeping [us]; default 300 in "
                         "lockstep (the host's next command follows within microseconds), 0 in "
                         "realtime (it comes a period later: spinning would only take CPU)")
+    p.add_argument("--firmware", choices=("python", "c"), default="python",
+                   help="amplifier implementation: the Python simulated amplifier, or the C "
+                        "reference core (firmware_protocol/c, compiled with the system C "
+                        "compiler on first use) on the same plant")
     p.add_argument("--self-test-cycles", type=int, default=2000,
                    help="virtual: lockstep exchanges of the in-process self-test")
 
 
 def _amplifier(args: argparse.Namespace):  # -> SimulatedAmplifier
     from hil.sim.amp_config import load_amplifier_config
-    from hil.sim.amplifier import SimulatedAmplifier
+    from hil.sim.c_amplifier import amplifier_class
     from hil.sim.faults import FaultInjection
     from hil.sim.inprocess import make_gripper
 
@@ -94,7 +98,14 @@ def _amplifier(args: argparse.Namespace):  # -> SimulatedAmplifier
     kw: dict[str, Any] = {}
     if args.protocol_major is not None:
         kw["protocol_major"] = args.protocol_major
-    return SimulatedAmplifier(plant, cfg, inject=inject, **kw)
+    if args.firmware == "c":
+        from firmware_protocol.cbuild import FirmwareBuildError
+
+        try:
+            return amplifier_class("c")(plant, cfg, inject=inject, **kw)
+        except FirmwareBuildError as exc:
+            raise UsageError(f"--firmware c: {exc}") from None
+    return amplifier_class("python")(plant, cfg, inject=inject, **kw)
 
 
 class _GarbagePort:
@@ -138,7 +149,12 @@ def _port(args: argparse.Namespace, node_id: int) -> tuple[Any, str]:
     if args.serve == "serial":
         from hil.sim.serial_server import SerialServer
 
-        port = SerialServer(node_id)
+        if args.firmware == "c":
+            from firmware_protocol.clib import CDeframer, c_frame
+
+            port = SerialServer(node_id, deframer=CDeframer(), framer=c_frame)
+        else:
+            port = SerialServer(node_id)
         if args.garbage:
             return _GarbagePort(port, port.pty.write, args.seed), port.path
         return port, port.path
@@ -208,6 +224,10 @@ def run(args: argparse.Namespace) -> int:
     if args.serve == "virtual":
         return _self_test(args, amp)
     port, address = _port(args, amp.cfg.node_id)
+    if args.firmware == "c":
+        from hil.sim.ports import accept_broadcast
+
+        accept_broadcast(port)
     server = AmpServer(amp, port)
     stopping = {"flag": False}
 
@@ -218,7 +238,8 @@ def run(args: argparse.Namespace) -> int:
     signal.signal(signal.SIGINT, stop)
     print(address, flush=True)
     print(
-        f"sim-amp: {port.description}; node {amp.cfg.node_id}, {amp.time_mode}, "
+        f"sim-amp: {port.description}; firmware {args.firmware}, node {amp.cfg.node_id}, "
+        f"{amp.time_mode}, "
         f"{amp.cfg.rate_hz:g} Hz, watchdog {amp.watchdog_s * 1e3:g} ms, sample {args.sample}",
         file=sys.stderr,
         flush=True,
