@@ -25,6 +25,7 @@ from firmware_protocol.fastcodec import DECODERS, decode_telemetry, encode_comma
 from hil.errors import ConfigError, UsageError
 from hil.sim.amp_config import AmplifierConfig, default_watchdog_s, load_amplifier_config
 from hil.sim.amplifier import JOINT_RAD_PER_COUNT, SimulatedAmplifier
+from hil.sim.c_amplifier import FIRMWARES, amplifier_class
 from hil.sim.faults import FaultInjection
 from hil.sim.inprocess import make_gripper
 
@@ -42,12 +43,23 @@ class FakeClock:
         self.t += dt_s
 
 
+_firmware = ["python"]
+
+
+@pytest.fixture(params=FIRMWARES, autouse=True)
+def firmware(request):
+    """Every test here runs against the Python amplifier and the C core (--firmware c)."""
+    _firmware[0] = request.param
+    yield request.param
+    _firmware[0] = "python"
+
+
 def make_amp(rate_hz: float = 1000.0, time_mode: str = "lockstep", inject: FaultInjection | None = None,
              **cfg: object) -> tuple[SimulatedAmplifier, FakeClock]:
     clock = FakeClock()
     config = AmplifierConfig(rate_hz=rate_hz, **cfg)  # type: ignore[arg-type]
-    amp = SimulatedAmplifier(make_gripper("hard_springs", rate_hz, seed=3), config,
-                             time_mode=time_mode, inject=inject, clock=clock)
+    amp = amplifier_class(_firmware[0])(make_gripper("hard_springs", rate_hz, seed=3), config,
+                                        time_mode=time_mode, inject=inject, clock=clock)
     return amp, clock
 
 

@@ -30,15 +30,14 @@ static void emit(hgp_device_t *d, unsigned type, const uint8_t *payload, int len
     d->tx_frames++;
 }
 
-static void report(hgp_device_t *d, unsigned code, int32_t detail)
+/* FAULT_REPORT stamped with the device time of detection (time_us). */
+static void report(hgp_device_t *d, unsigned code, int32_t detail, uint32_t time_us)
 {
     hgp_fault_report_t m;
-    hgp_sample_t s;
     uint8_t buf[HGP_FAULT_REPORT_SIZE];
-    sample(d, &s);
     m.fault_code = (uint8_t)code;
     m.state = d->state;
-    m.device_time_us = (uint16_t)s.time_us;
+    m.device_time_us = (uint16_t)time_us;
     m.detail = detail;
     emit(d, HGP_MSG_FAULT_REPORT, buf, hgp_encode_fault_report(&m, buf));
 }
@@ -52,19 +51,23 @@ static void set_torque(hgp_device_t *d, int32_t raw)
 /* Latching fault: torque off at once, FAULT, one FAULT_REPORT, a heartbeat soon. */
 static void fault(hgp_device_t *d, unsigned code, int32_t detail)
 {
+    hgp_sample_t s;
+    sample(d, &s); /* the instant of detection, before the torque goes */
     set_torque(d, 0);
     if (d->state == HGP_STATE_FAULT) return;
     d->state = HGP_STATE_FAULT;
     d->fault_code = (uint8_t)code;
     d->not_enabled_reported = 0;
     d->heartbeat_due = 1; /* "within 10 ms of any state change" */
-    report(d, code, detail);
+    report(d, code, detail, s.time_us);
 }
 
 static void warn(hgp_device_t *d, unsigned code, int32_t detail)
 {
+    hgp_sample_t s;
+    sample(d, &s);
     d->warning_code = (uint8_t)code;
-    report(d, code, detail);
+    report(d, code, detail, s.time_us);
 }
 
 uint8_t hgp_device_status_bits(const hgp_device_t *d)

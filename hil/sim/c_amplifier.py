@@ -145,7 +145,7 @@ class CFirmwareAmplifier(SimulatedAmplifier):
 
     def _hw_now_us(self, ctx: Any) -> int:
         now = self.clock() if self._now is None else self._now
-        return int(now * 1e6) & 0xFFFFFFFF
+        return round(now * 1e6) & 0xFFFFFFFF
 
     def _hw_read_sample(self, ctx: Any, out: Any) -> None:
         if self._dev is not None:  # (not during hgp_device_init)
