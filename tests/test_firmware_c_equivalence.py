@@ -82,15 +82,15 @@ def session(firmware: str) -> list[tuple[float, str, str]]:
     send(M.PARAM_WRITE, messages.encode(M.PARAM_WRITE, param_id=ParamId.TELEMETRY_DIVIDER,
                                         value=1))  # refused while enabled
     cyclic(150, 0.03)
-    send(M.COMMAND, encode_command(seq, 0.03))  # stale: same seq again
+    send(M.COMMAND, encode_command(seq, 0.03, flags=1))  # stale (same seq), with telemetry
     cyclic(100, -0.02)
     seq += 1
     send(M.COMMAND, encode_command(seq, 1.6), 0.001)  # torque limit
     state(StateCommand.FAULT_RESET)
     state(StateCommand.ENABLE)
     cyclic(10, 0.02)
-    pump(0.004)
-    pump(0.004)  # 8 ms without a command: watchdog (5 ms)
+    pump(0.0035)
+    pump(0.0035)  # 8 ms without a command: the 5 ms watchdog trips (off any boundary)
     state(StateCommand.FAULT_RESET)
     state(StateCommand.ENABLE)
     cyclic(200, 0.05)  # the encoder freezes at device time 0.40 s: ENCODER_FAULT 20 ms later

@@ -120,6 +120,9 @@ class CFirmwareAmplifier(SimulatedAmplifier):
         self._in_command = False
         self._stepped = False
         self._torque_nm = 0.0
+        # the encoder's health as the drive's encoder interface sees it: an injected freeze
+        # shows from the next plant period on (the Python amplifier's order of events)
+        self._encoder_bad = 0
         # keep the callbacks alive as long as the core may call them
         self._cbs = (clib.NOW_FN(self._hw_now_us), clib.SAMPLE_FN(self._hw_read_sample),
                      clib.TORQUE_FN(self._hw_apply_torque), clib.SEND_FN(self._hw_send_frame))
@@ -156,7 +159,7 @@ class CFirmwareAmplifier(SimulatedAmplifier):
         torque = max(-TORQUE_MEAS_MAX_NM, min(TORQUE_MEAS_MAX_NM, torque))
         s.torque_meas_raw = round(torque / 1e-4)
         s.time_us = self.device_time_us & 0xFFFFFFFF
-        s.encoder_fault = 1 if self.frozen_count is not None else 0
+        s.encoder_fault = self._encoder_bad
 
     def _hw_apply_torque(self, ctx: Any, raw: int) -> None:
         self._torque_nm = raw * 1e-6
@@ -170,6 +173,7 @@ class CFirmwareAmplifier(SimulatedAmplifier):
     # ------------------------------------------------------------------ plant
 
     def _plant_step(self) -> None:
+        self._encoder_bad = 1 if self.frozen_count is not None else 0
         torque = self._torque_nm if self.state == DeviceState.ENABLED else 0.0
         self.plant.step(torque)
         self.count = self.plant.encoder_count
