@@ -37,12 +37,21 @@ ROOT = Path(__file__).resolve().parent.parent
 pytestmark = [pytest.mark.slow, pytest.mark.timeout(60)]
 
 
+FIRMWARES = ("python", "c")
+
+
+@pytest.fixture(params=FIRMWARES)
+def firmware(request) -> str:
+    """The amplifier implementation behind the link: Python, or the C core (--firmware c)."""
+    return request.param
+
+
 class SimAmp:
     """``hil sim-amp`` as a child process; the first stdout line is its address."""
 
-    def __init__(self, *args: str) -> None:
+    def __init__(self, *args: str, firmware: str = "python") -> None:
         self.proc = subprocess.Popen(
-            [sys.executable, "-m", "tools.main", "sim-amp", *args],
+            [sys.executable, "-m", "tools.main", "sim-amp", *args, "--firmware", firmware],
             cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
         )
         self.address = self.proc.stdout.readline().strip()
@@ -109,9 +118,9 @@ def reference_counts() -> list[int]:
 
 
 @pytest.mark.parametrize("serve", ["slcan", "slcan-tcp", "socketcand", "serial"])
-def test_same_commands_same_counts_over_every_transport(serve, reference_counts):
+def test_same_commands_same_counts_over_every_transport(serve, reference_counts, firmware):
     args = ["--serve", "slcan", "--slcan-tcp"] if serve == "slcan-tcp" else ["--serve", serve]
-    with SimAmp(*args, "--watchdog-ms", "1000", "--seed", "4") as amp:
+    with SimAmp(*args, "--watchdog-ms", "1000", "--seed", "4", firmware=firmware) as amp:
         if serve == "slcan-tcp":  # python-can's slcan on a pyserial URL, as for ser2net
             assert amp.address.startswith("socket://127.0.0.1:")
         with AmplifierDriver(amp.transport(serve), rate_hz=1000.0, telemetry_timeout_s=2.0,
@@ -124,8 +133,8 @@ def test_same_commands_same_counts_over_every_transport(serve, reference_counts)
 
 
 @pytest.mark.parametrize("serve", ["socketcand", "serial"])
-def test_host_that_stops_sending_leaves_the_amplifier_torque_free(serve):
-    with SimAmp("--serve", serve) as amp:  # default watchdog: max(3 periods, 5 ms) = 5 ms
+def test_host_that_stops_sending_leaves_the_amplifier_torque_free(serve, firmware):
+    with SimAmp("--serve", serve, firmware=firmware) as amp:  # default watchdog: max(3 periods, 5 ms) = 5 ms
         with AmplifierDriver(amp.transport(serve), rate_hz=1000.0, telemetry_timeout_s=2.0,
                              exchange_timeout_s=1.0) as drv:
             drv.connect()
@@ -161,9 +170,9 @@ HOST_SCRIPT = textwrap.dedent("""
 """)
 
 
-def test_killed_host_process_leaves_the_amplifier_torque_free():
+def test_killed_host_process_leaves_the_amplifier_torque_free(firmware):
     # 100 ms: long enough that a VM stall of the host before the kill does not trip it
-    with SimAmp("--serve", "socketcand", "--watchdog-ms", "100") as amp:
+    with SimAmp("--serve", "socketcand", "--watchdog-ms", "100", firmware=firmware) as amp:
         host = subprocess.Popen([sys.executable, "-c", HOST_SCRIPT, amp.address], cwd=ROOT,
                                 stdout=subprocess.PIPE, text=True)
         try:
@@ -203,9 +212,9 @@ STOPPED_HOST = textwrap.dedent("""
 
 
 @pytest.mark.parametrize("sig", [signal.SIGINT, signal.SIGTERM])
-def test_interrupted_host_sends_disable(sig):
+def test_interrupted_host_sends_disable(sig, firmware):
     # a 1 s watchdog: if the amplifier is DISABLED (not faulted) soon after, DISABLE did it
-    with SimAmp("--serve", "serial", "--watchdog-ms", "1000") as amp:
+    with SimAmp("--serve", "serial", "--watchdog-ms", "1000", firmware=firmware) as amp:
         host = subprocess.Popen([sys.executable, "-c", STOPPED_HOST, amp.address], cwd=ROOT,
                                 stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
         try:
@@ -227,8 +236,8 @@ def test_interrupted_host_sends_disable(sig):
     assert "0 watchdog trips" in err and "torque free: True" in err
 
 
-def test_realtime_amplifier_runs_on_the_wall_clock():
-    with SimAmp("--serve", "serial", "--time-mode", "realtime", "--watchdog-ms", "1000") as amp:
+def test_realtime_amplifier_runs_on_the_wall_clock(firmware):
+    with SimAmp("--serve", "serial", "--time-mode", "realtime", "--watchdog-ms", "1000", firmware=firmware) as amp:
         with AmplifierDriver(amp.transport("serial"), rate_hz=1000.0, telemetry_timeout_s=2.0,
                              exchange_timeout_s=1.0) as drv:
             drv.connect()
@@ -245,9 +254,9 @@ def test_realtime_amplifier_runs_on_the_wall_clock():
     assert steps >= 280
 
 
-def test_injected_faults_over_a_real_link_are_survived_and_counted():
+def test_injected_faults_over_a_real_link_are_survived_and_counted(firmware):
     inject = "drop=0.05,corrupt=0.05,duplicate=0.05,seed=3"
-    with SimAmp("--serve", "serial", "--watchdog-ms", "1000", "--inject", inject) as amp:
+    with SimAmp("--serve", "serial", "--watchdog-ms", "1000", "--inject", inject, firmware=firmware) as amp:
         t = amp.transport("serial")
         with AmplifierDriver(t, rate_hz=1000.0, telemetry_timeout_s=2.0,
                              exchange_timeout_s=0.005, reply_timeout_s=0.05) as drv:
@@ -261,8 +270,8 @@ def test_injected_faults_over_a_real_link_are_survived_and_counted():
         amp.stop()
 
 
-def test_injected_delay_shows_in_the_round_trip():
-    with SimAmp("--serve", "socketcand", "--watchdog-ms", "1000", "--inject", "delay_ms=3") as amp:
+def test_injected_delay_shows_in_the_round_trip(firmware):
+    with SimAmp("--serve", "socketcand", "--watchdog-ms", "1000", "--inject", "delay_ms=3", firmware=firmware) as amp:
         with AmplifierDriver(amp.transport("socketcand"), rate_hz=1000.0,
                              telemetry_timeout_s=2.0, exchange_timeout_s=1.0) as drv:
             drv.connect()
@@ -276,9 +285,9 @@ def test_injected_delay_shows_in_the_round_trip():
     assert min(rtt) >= 3e-3  # every reply held 3 ms
 
 
-def test_amplifier_that_stops_answering_is_detected_and_left_torque_free():
+def test_amplifier_that_stops_answering_is_detected_and_left_torque_free(firmware):
     # default timeouts: 3 periods (3 ms) on the host, 5 ms watchdog on the amplifier
-    with SimAmp("--serve", "serial", "--inject", "mute_after_s=0.05") as amp:
+    with SimAmp("--serve", "serial", "--inject", "mute_after_s=0.05", firmware=firmware) as amp:
         with AmplifierDriver(amp.transport("serial"), rate_hz=1000.0) as drv:
             drv.connect()
             drv.enable()
@@ -295,8 +304,8 @@ def test_amplifier_that_stops_answering_is_detected_and_left_torque_free():
     assert "1 watchdog trips" in err or drv.stats.commands < 50
 
 
-def test_sim_amp_stops_cleanly_on_sigterm_while_enabled():
-    with SimAmp("--serve", "serial", "--watchdog-ms", "1000") as amp:
+def test_sim_amp_stops_cleanly_on_sigterm_while_enabled(firmware):
+    with SimAmp("--serve", "serial", "--watchdog-ms", "1000", firmware=firmware) as amp:
         with AmplifierDriver(amp.transport("serial"), rate_hz=1000.0, telemetry_timeout_s=2.0,
                              exchange_timeout_s=1.0) as drv:
             drv.connect()
@@ -312,8 +321,8 @@ def test_sim_amp_stops_cleanly_on_sigterm_while_enabled():
                 "the process serving it ended")
 
 
-def test_old_protocol_device_is_refused_nothing_enabled():
-    with SimAmp("--serve", "serial", "--protocol-major", "0") as amp:
+def test_old_protocol_device_is_refused_nothing_enabled(firmware):
+    with SimAmp("--serve", "serial", "--protocol-major", "0", firmware=firmware) as amp:
         drv = AmplifierDriver(amp.transport("serial"), rate_hz=1000.0)
         with pytest.raises(IncompatibleDeviceError) as e:
             drv.connect()
