@@ -67,13 +67,15 @@ def _amp_config() -> AmplifierConfig:
 
 
 @pytest.mark.timeout(120)
+@pytest.mark.parametrize("firmware", ["python", "c"])
 @pytest.mark.parametrize("mode", [ControlMode.POSITION, ControlMode.FORCE])
-def test_lockstep_hil_trial_matches_direct_simulation(mode):
+def test_lockstep_hil_trial_matches_direct_simulation(mode, firmware):
     ctrl, cmd, ref = _controller(mode)
     direct = run_direct(ctrl, make_gripper(SAMPLE, RATE_HZ, seed=SEED), **ref)
     ctrl, _, _ = _controller(mode)
     plant = make_gripper(SAMPLE, RATE_HZ, seed=SEED)
-    with InProcessAmplifier(plant=plant, config=_amp_config()) as sim, sim.driver() as drv:
+    with InProcessAmplifier(plant=plant, config=_amp_config(), firmware=firmware) as sim, \
+            sim.driver() as drv:
         hil = _hil_run(drv, ctrl, truth=plant.truth)
     if mode == ControlMode.POSITION:
         d, h = direct.rmse_position_measured_rad, rmse(hil["x_fb"], cmd)
@@ -90,14 +92,15 @@ def test_lockstep_hil_trial_matches_direct_simulation(mode):
 
 @pytest.mark.slow
 @pytest.mark.timeout(120)
-def test_lockstep_trial_over_socketcand_process_matches_direct_simulation():
+@pytest.mark.parametrize("firmware", ["python", "c"])
+def test_lockstep_trial_over_socketcand_process_matches_direct_simulation(firmware):
     ctrl, cmd, ref = _controller(ControlMode.POSITION)
     direct = run_direct(ctrl, make_gripper(SAMPLE, RATE_HZ, seed=SEED), **ref)
     ctrl, _, _ = _controller(ControlMode.POSITION)
     proc = subprocess.Popen(
         [sys.executable, "-m", "tools.main", "sim-amp", "--serve", "socketcand",
          "--watchdog-ms", "1000", "--seed", str(SEED), "--sample", SAMPLE,
-         "--rate-hz", str(RATE_HZ)],
+         "--rate-hz", str(RATE_HZ), "--firmware", firmware],
         cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.DEVNULL, text=True)
     try:
         host, port = proc.stdout.readline().strip().split(":")
@@ -111,3 +114,17 @@ def test_lockstep_trial_over_socketcand_process_matches_direct_simulation():
         proc.wait(timeout=10)
         proc.stdout.close()
     assert rmse(hil["x_fb"], cmd) == pytest.approx(direct.rmse_position_measured_rad, rel=0.01)
+
+
+@pytest.mark.timeout(120)
+def test_c_core_and_python_amplifier_give_the_very_same_trial():
+    runs = {}
+    for firmware in ("python", "c"):
+        ctrl, _, _ = _controller(ControlMode.FORCE)
+        plant = make_gripper(SAMPLE, RATE_HZ, seed=SEED)
+        with InProcessAmplifier(plant=plant, config=_amp_config(), firmware=firmware) as sim, \
+                sim.driver() as drv:
+            runs[firmware] = _hil_run(drv, ctrl, truth=plant.truth)
+    for key in ("x_fb", "f_fb", "x_true"):  # bit for bit: same frames, same plant steps
+        assert np.array_equal(runs["python"][key], runs["c"][key]), key
+    assert np.ptp(runs["c"]["f_fb"]) > 0.01  # the trial really pressed the sample
