@@ -12,6 +12,7 @@ Targets (issue 5): in-process virtual >= 20 000 cycles/s; cross-process >= 5 000
     .venv/bin/python bench/bench_links.py                 # all links, 20 000 cycles each
     .venv/bin/python bench/bench_links.py --cycles 5000 --links virtual,serial
     .venv/bin/python bench/bench_links.py --host-spin-us 300   # host polls before sleeping
+    .venv/bin/python bench/bench_links.py --firmware python,c  # Python amplifier beside the C core
 
 ``--amp-spin-us`` is passed to ``hil sim-amp --spin-us`` (its lockstep default: 300).
 
@@ -79,17 +80,18 @@ def closed_loop(drv: AmplifierDriver, cycles: int) -> tuple[np.ndarray, float]:
     return rtt, total_s
 
 
-def run_virtual(cycles: int) -> tuple[np.ndarray, float]:
+def run_virtual(cycles: int, firmware: str = "python") -> tuple[np.ndarray, float]:
     cfg = AmplifierConfig(rate_hz=RATE_HZ, watchdog_timeout_s=1.0)
-    with InProcessAmplifier(config=cfg) as sim, sim.driver() as drv:
+    with InProcessAmplifier(config=cfg, firmware=firmware) as sim, sim.driver() as drv:
         return closed_loop(drv, cycles)
 
 
 def run_process(serve: str, cycles: int, host_spin_us: float,
-                amp_spin_us: float) -> tuple[np.ndarray, float]:
+                amp_spin_us: float, firmware: str = "python") -> tuple[np.ndarray, float]:
     proc = subprocess.Popen(
         [sys.executable, "-m", "hil.sim.serve", "--serve", serve,
-         "--watchdog-ms", "1000", "--rate-hz", str(RATE_HZ), "--spin-us", str(amp_spin_us)],
+         "--watchdog-ms", "1000", "--rate-hz", str(RATE_HZ), "--spin-us", str(amp_spin_us),
+         "--firmware", firmware],
         cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.DEVNULL, text=True)
     try:
         addr = proc.stdout.readline().strip()
@@ -121,22 +123,27 @@ def main() -> int:
                     help="host transports poll this long before sleeping [us]")
     ap.add_argument("--amp-spin-us", type=float, default=300.0,
                     help="hil sim-amp --spin-us [us]")
+    ap.add_argument("--firmware", default="python",
+                    help="amplifier implementations to run, comma-separated: python, c")
     args = ap.parse_args()
     links = [x.strip() for x in args.links.split(",") if x.strip()]
-    print(f"{'link':<12} {'p50 us':>8} {'p99 us':>8} {'max us':>9} {'cycles/s':>9} "
+    firmwares = [x.strip() for x in args.firmware.split(",") if x.strip()]
+    print(f"{'link':<12} {'firmware':<8} {'p50 us':>8} {'p99 us':>8} {'max us':>9} {'cycles/s':>9} "
           f"{'target':>7}  (lockstep, position controller + plant, {args.cycles} cycles, "
           f"{os.cpu_count()} CPUs, spin: host {args.host_spin_us:g} us, "
           f"sim-amp {args.amp_spin_us:g} us)")
     for link in links:
-        if link == "virtual":
-            rtt, total = run_virtual(args.cycles)
-        else:
-            rtt, total = run_process(link, args.cycles, args.host_spin_us, args.amp_spin_us)
-        us = rtt / 1e3
-        rate = args.cycles / total
-        ok = "ok" if rate >= TARGET[link] else "MISS"
-        print(f"{link:<12} {np.percentile(us, 50):8.1f} {np.percentile(us, 99):8.1f} "
-              f"{us.max():9.1f} {rate:9.0f} {TARGET[link]:>7}  {ok}", flush=True)
+        for fw in firmwares:
+            if link == "virtual":
+                rtt, total = run_virtual(args.cycles, fw)
+            else:
+                rtt, total = run_process(link, args.cycles, args.host_spin_us, args.amp_spin_us,
+                                         fw)
+            us = rtt / 1e3
+            rate = args.cycles / total
+            ok = "ok" if rate >= TARGET[link] else "MISS"
+            print(f"{link:<12} {fw:<8} {np.percentile(us, 50):8.1f} {np.percentile(us, 99):8.1f} "
+                  f"{us.max():9.1f} {rate:9.0f} {TARGET[link]:>7}  {ok}", flush=True)
     return 0
 
 
