@@ -48,8 +48,8 @@ def fuzz(tmp: Path, frames: int, seed: int) -> cfuzz.FuzzResult:
     return cfuzz.run(exe, frames, seed=seed)
 
 
-def sizes(tmp: Path) -> tuple[str, list[tuple[str, int, int, int]], int]:
-    """(target, [(file, text, data, bss)], sizeof(hgp_device_t))."""
+def sizes(tmp: Path) -> tuple[str, list[tuple[str, int, int, int]], int, list[tuple[int, str]]]:
+    """(target, [(file, text, data, bss)], sizeof(hgp_device_t), largest stack frames)."""
     cross = shutil.which("arm-none-eabi-gcc") is not None
     if cross:
         cc, size, target = list(ARM), "arm-none-eabi-size", "arm-none-eabi-gcc 32-bit Cortex-M4 -Os"
@@ -59,8 +59,8 @@ def sizes(tmp: Path) -> tuple[str, list[tuple[str, int, int, int]], int]:
     rows = []
     for src in cbuild.CORE_SOURCES:
         obj = tmp / (src + ".o")
-        subprocess.run([*cc, *cbuild.WARNINGS, f"-I{cbuild.C_DIR}", "-c", str(cbuild.C_DIR / src),
-                        "-o", str(obj)], check=True)
+        subprocess.run([*cc, *cbuild.WARNINGS, "-fstack-usage", f"-I{cbuild.C_DIR}", "-c",
+                        str(cbuild.C_DIR / src), "-o", str(obj)], check=True)
         out = subprocess.run([size, str(obj)], capture_output=True, text=True, check=True)
         text, data, bss = (int(x) for x in out.stdout.splitlines()[1].split()[:3])
         rows.append((src, text, data, bss))
@@ -72,7 +72,12 @@ def sizes(tmp: Path) -> tuple[str, list[tuple[str, int, int, int]], int]:
     nm = "arm-none-eabi-nm" if cross else "nm"
     out = subprocess.run([nm, "-S", str(obj)], capture_output=True, text=True, check=True)
     m = re.search(r"^\S+ (\S+) [BbCc] hgp_probe_device$", out.stdout, re.M)
-    return target, rows, int(m.group(1), 16) if m else -1
+    frames = []
+    for su in tmp.glob("*.su"):
+        for line in su.read_text().splitlines():
+            where, nbytes, _kind = line.rsplit("\t", 2)
+            frames.append((int(nbytes), where.rsplit(":", 1)[-1]))
+    return target, rows, int(m.group(1), 16) if m else -1, sorted(frames, reverse=True)[:6]
 
 
 def main() -> int:
@@ -102,7 +107,7 @@ def main() -> int:
                   f"{len(r.disagreements)} disagreements with Python, {len(sanitizer)} "
                   f"sanitizer lines; {dt:.0f} s; harness: {r.harness_stderr.strip()}", flush=True)
         if "size" not in skip:
-            target, rows, dev = sizes(tmp)
+            target, rows, dev, stack = sizes(tmp)
             print(f"size, {target}:")
             print(f"  {'file':<14} {'text':>6} {'data':>5} {'bss':>5}")
             for name, text, data, bss in rows:
@@ -113,6 +118,8 @@ def main() -> int:
             print(f"  {'total':<14} {t:6d} {dsum:5d} {b:5d}   (code + const = text; "
                   f"static RAM = data + bss = {dsum + b})")
             print(f"  one device instance (hgp_device_t, the drive allocates it): {dev} bytes")
+            print("  largest stack frames (-fstack-usage, bytes): "
+                  + ", ".join(f"{name} {n}" for n, name in stack))
     return 0
 
 
