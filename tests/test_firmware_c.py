@@ -107,3 +107,24 @@ def test_golden_vectors_under_address_and_undefined_sanitizers(tmp_path):
     except cbuild.FirmwareBuildError as exc:  # pragma: no cover - a compiler without libasan
         pytest.skip(f"no sanitizer runtime: {exc}")
     _check_values(out)
+
+
+def test_sim_amp_without_a_compiler_is_one_clear_line(tmp_path):
+    import os
+    import sys
+
+    env = {**os.environ, "CC": "no-such-cc", "HIL_FIRMWARE_CACHE": str(tmp_path)}
+    r = subprocess.run([sys.executable, "-m", "hil.sim.serve", "--serve", "serial",
+                        "--firmware", "c"], capture_output=True, text=True, env=env, timeout=120,
+                       cwd=cbuild.C_DIR.parent.parent)
+    assert r.returncode == 2 and r.stdout == ""
+    assert r.stderr == ("error: --firmware c: no C compiler: 'no-such-cc' not found (install gcc, "
+                        "or set CC); --firmware c needs one\n")
+
+
+def test_library_cache_is_keyed_by_the_sources(tmp_path, monkeypatch):
+    monkeypatch.setenv("HIL_FIRMWARE_CACHE", str(tmp_path))
+    first = cbuild.shared_library()
+    assert first.parent.parent == tmp_path and first.exists()
+    assert cbuild.shared_library() == first  # compiled once
+    assert cbuild.shared_library(("-O1",)) != first  # other flags, another build

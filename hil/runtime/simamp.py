@@ -43,6 +43,7 @@ class SimAmpProcess:
         cpus: tuple[int, ...] | list[int] | None = None,
         rt_priority: int = 0,
         extra_args: tuple[str, ...] = (),
+        firmware: str = "python",
         startup_timeout_s: float = 60.0,
     ) -> None:
         if serve not in SERVES:
@@ -58,6 +59,8 @@ class SimAmpProcess:
             args += ["--torque-limit-nm", repr(float(torque_limit_nm))]
         if inject:
             args += ["--inject", inject]
+        if firmware != "python":
+            args += ["--firmware", firmware]  # the C reference core (docs/firmware.md)
         args += list(extra_args)
         self.args = args
         self.cpus = tuple(cpus) if cpus else None
