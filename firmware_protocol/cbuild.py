@@ -86,7 +86,12 @@ def shared_library(flags: tuple[str, ...] = ("-O2",)) -> Path:
     out = cache_dir() / key / "libhgp.so"
     if out.exists():
         return out
-    out.parent.mkdir(parents=True, exist_ok=True)
+    try:
+        out.parent.mkdir(parents=True, exist_ok=True)
+    except OSError as exc:
+        raise FirmwareBuildError(
+            f"cannot create the build cache {out.parent}: {exc.strerror} (set HIL_FIRMWARE_CACHE "
+            "to a writable directory)") from None
     # build beside, then rename: a concurrent builder never loads a half-written file
     fd, tmp = tempfile.mkstemp(dir=out.parent, suffix=".so")
     os.close(fd)

@@ -33,7 +33,7 @@ static void emit(hgp_device_t *d, unsigned type, const uint8_t *payload, int len
 /* FAULT_REPORT stamped with the device time of detection (time_us). */
 static void report(hgp_device_t *d, unsigned code, int32_t detail, uint32_t time_us)
 {
-    hgp_fault_report_t m;
+    hgp_fault_report_t m = {0}; /* fields a later version adds go out as 0 */
     uint8_t buf[HGP_FAULT_REPORT_SIZE];
     m.fault_code = (uint8_t)code;
     m.state = d->state;
@@ -83,7 +83,7 @@ uint8_t hgp_device_status_bits(const hgp_device_t *d)
 
 static void send_heartbeat(hgp_device_t *d)
 {
-    hgp_heartbeat_t m;
+    hgp_heartbeat_t m = {0}; /* fields a later version adds go out as 0 */
     hgp_sample_t s;
     uint8_t buf[HGP_HEARTBEAT_SIZE];
     sample(d, &s);
@@ -105,7 +105,7 @@ static void schedule_heartbeat(hgp_device_t *d, uint32_t now)
 
 static void send_telemetry(hgp_device_t *d)
 {
-    hgp_telemetry_t m;
+    hgp_telemetry_t m = {0}; /* fields a later version adds go out as 0 */
     hgp_sample_t s;
     uint8_t buf[HGP_TELEMETRY_SIZE];
     int32_t tq;
@@ -250,7 +250,7 @@ static void on_state_control(hgp_device_t *d, const uint8_t *p, size_t len, uint
 
 static void param_reply(hgp_device_t *d, unsigned id, unsigned result, int32_t value)
 {
-    hgp_param_response_t m;
+    hgp_param_response_t m = {0}; /* fields a later version adds go out as 0 */
     uint8_t buf[HGP_PARAM_RESPONSE_SIZE];
     m.param_id = (uint8_t)id;
     m.result = (uint8_t)result;
@@ -302,7 +302,7 @@ static void on_param_write(hgp_device_t *d, const uint8_t *p, size_t len)
 
 static void send_identity(hgp_device_t *d)
 {
-    hgp_identity_t m;
+    hgp_identity_t m = {0}; /* fields a later version adds go out as 0 */
     uint8_t buf[HGP_IDENTITY_SIZE];
     int32_t proto = P(d, HGP_PARAM_PROTOCOL_VERSION), fw = P(d, HGP_PARAM_FIRMWARE_VERSION);
     m.protocol_major = (uint8_t)(proto >> 8);
