@@ -69,13 +69,15 @@ def _amp_config() -> AmplifierConfig:
 
 
 @pytest.mark.timeout(120)
+@pytest.mark.parametrize("firmware", ["python", "c"])
 @pytest.mark.parametrize("mode", [ControlMode.POSITION, ControlMode.FORCE])
-def test_lockstep_hil_trial_matches_direct_simulation(mode):
+def test_lockstep_hil_trial_matches_direct_simulation(mode, firmware):
     ctrl, cmd, ref = _controller(mode)
     direct = run_direct(ctrl, make_gripper(SAMPLE, RATE_HZ, seed=SEED), **ref)
     ctrl, _, _ = _controller(mode)
     plant = make_gripper(SAMPLE, RATE_HZ, seed=SEED)
-    with InProcessAmplifier(plant=plant, config=_amp_config()) as sim, sim.driver() as drv:
+    with InProcessAmplifier(plant=plant, config=_amp_config(), firmware=firmware) as sim, \
+            sim.driver() as drv:
         hil = _hil_run(drv, ctrl, truth=plant.truth)
     # measured: position RMSE relative difference 1.3e-6 (filtered) / 3.2e-6 (truth), force
     # 3.8e-3; largest trajectory difference 1.3e-4 rad (position) / 3.7e-4 rad (force).
@@ -97,14 +99,15 @@ def test_lockstep_hil_trial_matches_direct_simulation(mode):
 
 @pytest.mark.slow
 @pytest.mark.timeout(120)
-def test_lockstep_trial_over_socketcand_process_matches_direct_simulation():
+@pytest.mark.parametrize("firmware", ["python", "c"])
+def test_lockstep_trial_over_socketcand_process_matches_direct_simulation(firmware):
     ctrl, cmd, ref = _controller(ControlMode.POSITION)
     direct = run_direct(ctrl, make_gripper(SAMPLE, RATE_HZ, seed=SEED), **ref)
     ctrl, _, _ = _controller(ControlMode.POSITION)
     proc = subprocess.Popen(
         [sys.executable, "-m", "tools.main", "sim-amp", "--serve", "socketcand",
          "--watchdog-ms", "1000", "--seed", str(SEED), "--sample", SAMPLE,
-         "--rate-hz", str(RATE_HZ)],
+         "--rate-hz", str(RATE_HZ), "--firmware", firmware],
         cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.DEVNULL, text=True)
     try:
         host, port = proc.stdout.readline().strip().split(":")
@@ -119,3 +122,17 @@ def test_lockstep_trial_over_socketcand_process_matches_direct_simulation():
         proc.stdout.close()
     # the same lockstep run as the in-process one (measured there: 1.3e-6 relative)
     assert rmse(hil["x_fb"], cmd) == pytest.approx(direct.rmse_position_measured_rad, rel=1e-5)
+
+
+@pytest.mark.timeout(120)
+def test_c_core_and_python_amplifier_give_the_very_same_trial():
+    runs = {}
+    for firmware in ("python", "c"):
+        ctrl, _, _ = _controller(ControlMode.FORCE)
+        plant = make_gripper(SAMPLE, RATE_HZ, seed=SEED)
+        with InProcessAmplifier(plant=plant, config=_amp_config(), firmware=firmware) as sim, \
+                sim.driver() as drv:
+            runs[firmware] = _hil_run(drv, ctrl, truth=plant.truth)
+    for key in ("x_fb", "f_fb", "x_true"):  # bit for bit: same frames, same plant steps
+        assert np.array_equal(runs["python"][key], runs["c"][key]), key
+    assert np.ptp(runs["c"]["f_fb"]) > 0.01  # the trial really pressed the sample
