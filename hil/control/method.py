@@ -8,7 +8,8 @@ One tick, given the measured joint position:
 4. impedance estimate from raw position and RFOB force, eq. (7);
 5. commands: eq. (19)/(20) for pure position/force control, the recorded
    response for MRS (eq. 6), or the alpha blend of two demonstrations,
-   eqs. (10)-(18);
+   eqs. (10)-(18), then slewed at the safety's command rate limits
+   (:func:`hil.safety.rate.limit_command_rates`);
 6. the control law, eqs. (2)-(6), plus the multisine excitation, eqs. (8)-(9).
 
 All state lives in preallocated numpy records; the tick is compiled with numba.
@@ -33,6 +34,8 @@ from hil.control.law import force_reference_nm
 from hil.control.observers import make_observer, observer_step
 from hil.errors import UsageError
 from hil.estimation.impedance import STATUS_OK, EstimatorBuffers, estimator_step
+from hil.safety.config import LimitsConfig
+from hil.safety.rate import RATE_FIELDS, limit_command_rates, set_command_rate_limits
 
 
 class ControlMode(enum.IntEnum):
@@ -88,6 +91,7 @@ CTRL_DTYPE = np.dtype(
         ("tau_prev", "f8"),
         ("tick", "i8"),
     ]
+    + RATE_FIELDS  # the command rate limiter's limits and state (hil.safety.rate)
 )
 
 _WEIGHTS = {
@@ -127,6 +131,8 @@ def controller_tick(
     else:
         x_cmd = table[k, 0]
         f_cmd = table[k, 3]
+    # command rate limits (hil.safety.rate): no command steps faster than the safety allows
+    x_cmd, f_cmd = limit_command_rates(c, x_meas_rad, x_cmd, f_cmd)
     e_pos = x_cmd - x_fb
     e_dot = pseudodiff_step(err, e_pos)
     f_ref = force_reference_nm(r.w_pos, r.w_for, r.jn, r.k_pos, r.k_vel, r.k_for, e_pos, e_dot, f_cmd, f_fb, f_dis)
@@ -163,6 +169,9 @@ class Controller:
 
     Exactly one command source, by mode: ``position_cmd_rad`` (POSITION),
     ``force_cmd_nm`` (FORCE), ``demo_a`` (MRS), ``demo_a`` and ``demo_b`` (ADAPTIVE).
+    ``limits`` gives the command rate limits (default: :class:`LimitsConfig`'s, the same
+    as ``configs/safety.toml``'s); the bench runtime writes the run's own with
+    :func:`hil.safety.rate.set_command_rate_limits`.
     """
 
     def __init__(
@@ -175,6 +184,7 @@ class Controller:
         force_cmd_nm: np.ndarray | None = None,
         demo_a: Demonstration | None = None,
         demo_b: Demonstration | None = None,
+        limits: LimitsConfig | None = None,
     ):
         gains.check_rate(rate_hz)
         mode = ControlMode(mode)
@@ -195,6 +205,8 @@ class Controller:
         c["k_vel"] = gains.position.k_vel_per_s
         c["k_for"] = gains.force.k_for
         c["period_s"] = period_s
+        # command rate limits: configs/safety.toml's defaults unless the run's are given
+        set_command_rate_limits(self.ctrl, limits if limits is not None else LimitsConfig())
         self.vel = make_pseudodiff(g, period_s)
         self.acc = make_pseudodiff(g, period_s)
         self.err = make_pseudodiff(g, period_s)

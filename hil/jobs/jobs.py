@@ -99,8 +99,8 @@ def _open_sim(spec: BenchSpec, rate_hz: float) -> tuple[SimDirectBench, dict]:
                          + ", ".join(sorted(samples)) + ")")
     cfg = load_plant_config(spec.motor_path)
     if spec.gap_rad is not None:
-        if spec.gap_rad < 0:
-            raise UsageError(f"--gap-rad must be >= 0, got {spec.gap_rad:g}")
+        if not 0.0 <= spec.gap_rad <= 3.0:   # the job file's [job] gap_rad bound
+            raise UsageError(f"--gap-rad: must be >= 0 and <= 3, got {spec.gap_rad:g}")
         cfg = cfg.model_copy(update={"plant": cfg.plant.model_copy(
             update={"contact_gap_rad": float(spec.gap_rad)})})
     sample = samples[spec.sample]
@@ -193,7 +193,7 @@ def zero(spec: BenchSpec, settings: ZeroSettings, *, rate_hz: float = 2000.0) ->
     """Run the contact-zeroing routine alone (prints nothing; the tool reports)."""
     bench, _ = _open_bench(spec, rate_hz)
     try:
-        return bench.zero(settings, _gains(spec))
+        return bench.zero(settings, _gains(spec), load_safety_config(spec.safety_path))
     finally:
         close = getattr(bench, "close", None)
         if close:
@@ -224,7 +224,8 @@ def capture(out: str | Path, *, mode: str, spec: BenchSpec, rate_hz: float = 200
     limit = _force_limit_nm(spec)
     bench, config = _open_bench(spec, rate_hz)
     try:
-        z = bench.zero(zero_settings, gains) if zero_settings is not None else None
+        z = (bench.zero(zero_settings, gains, load_safety_config(spec.safety_path))
+             if zero_settings is not None else None)
         meta = _metadata(spec, gains, rate_hz, mode, bench, config, {
             "command": "paper eq. (19)" if mode == "position" else "paper eq. (20)",
             "duration_s": float(duration_s),
@@ -301,7 +302,8 @@ def replay(out: str | Path, demo_paths: list[str | Path], *, spec: BenchSpec,
     limit = _force_limit_nm(spec)
     bench, config = _open_bench(spec, rate_hz)
     try:
-        z = bench.zero(zero_settings, gains) if zero_settings is not None else None
+        z = (bench.zero(zero_settings, gains, load_safety_config(spec.safety_path))
+             if zero_settings is not None else None)
         meta = _metadata(spec, gains, rate_hz, method, bench, config, {
             "demo_mode": demos[0].mode,
             "requested_mode": requested,

@@ -126,22 +126,23 @@ class LinkBench:
                                       round(self.spec.watchdog_ms * 1e3))
                 self.watchdog_ms = got / 1e3
 
-    def zero(self, settings: ZeroSettings, gains) -> ZeroResult:
+    def zero(self, settings: ZeroSettings, gains, safety=None) -> ZeroResult:
         """Close slowly until contact, paced by the runtime's scheduler under the same
         real-time set-up as a run; the torque is off afterwards, however it ends."""
         drv = self.driver
         self.connect()
         sched_cfg = load_scheduler_config(self.spec.scheduler_path)
         # the compiled controller loads before the amplifier is enabled (its watchdog runs)
-        search = ContactSearch(settings, gains, self.rate_hz, drv.telemetry.position_rad)
+        search = ContactSearch(settings, gains, self.rate_hz, drv.telemetry.position_rad,
+                               safety)
         search.warm_up()
         sched = Scheduler(self.rate_hz, sched_cfg.scheduler, stages=("zero",))
         tel = drv.telemetry
 
         def tick(i: int) -> bool:
-            tau = search.step(tel.position_rad)
-            if search.result is not None:
-                drv.send_command(0.0)
+            tau = search.step(tel.position_rad, tel.seq_echo, tel.fresh, tel.enabled)
+            if search.result is not None or search.trip:
+                drv.send_command(0.0)   # contact, or a trip: torque off now, DISABLE below
                 return False
             drv.exchange(tau)
             sched.lap(0)
@@ -151,6 +152,7 @@ class LinkBench:
             with RealtimeSession(sched_cfg.realtime, duration_s=search.n_ticks / self.rate_hz):
                 drv.enable()
                 search.x0_rad = tel.position_rad   # where the finger is now
+                search.supervisor.reset()          # the warm-up step is not history
                 res = sched.run(tick, search.n_ticks)
         finally:
             try:
@@ -158,6 +160,8 @@ class LinkBench:
             finally:
                 drv.disable()
         if search.result is None:
+            if search.trip:
+                raise search.failure()
             if res.stop_reason == STOP_OVERRUN:
                 st = res.stats
                 raise SafetyTripError(

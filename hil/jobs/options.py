@@ -24,8 +24,9 @@ from typing import Annotated
 
 from pydantic import Field
 
-from hil.config import StrictModel, load
+from hil.config import StrictModel, load, validate
 from hil.control.config import DEFAULT_GAINS_PATH
+from hil.errors import ConfigError, UsageError
 from hil.jobs.jobs import SIM_LINK, BenchSpec
 from hil.jobs.simbench import ZeroSettings
 from hil.sim.plant import DEFAULT_MOTOR_PATH
@@ -103,6 +104,21 @@ def add_bench_args(p: argparse.ArgumentParser, *, rate: bool = True,
                    help="give up after this much travel (default 1.2)")
 
 
+def _bounded(model: type[StrictModel], key: str, value: float | None, flag: str
+             ) -> float | None:
+    """A command-line value checked against the job file's own bound for ``key`` (one
+    range for both: ``--zero-force-nm 30`` is refused as ``[zero] force_threshold_nm =
+    30`` is)."""
+    if value is None:
+        return None
+    try:
+        validate(model, {key: value}, flag)
+    except ConfigError as exc:
+        # "FLAG: key 'KEY': must be ..." -> "FLAG: must be ..."
+        raise UsageError(f"{flag}: {str(exc).split(': ', 2)[-1]}") from None
+    return value
+
+
 def job_file(args: argparse.Namespace) -> JobFile:
     return load(JobFile, args.config) if args.config else JobFile()
 
@@ -122,7 +138,8 @@ def bench_spec(args: argparse.Namespace, jf: JobFile) -> BenchSpec:
         watchdog_ms=args.watchdog_ms,
         seed=args.seed if args.seed is not None else j.seed,
         pace=bool(args.pace),
-        gap_rad=args.gap_rad if args.gap_rad is not None else j.gap_rad,
+        gap_rad=_bounded(JobSection, "gap_rad", args.gap_rad, "--gap-rad")
+        if args.gap_rad is not None else j.gap_rad,
     )
 
 
@@ -130,6 +147,11 @@ def zero_settings(args: argparse.Namespace, jf: JobFile, *, always: bool = False
                   ) -> ZeroSettings | None:
     z = jf.zero
     enabled = always or (args.zero if getattr(args, "zero", None) is not None else z.enabled)
+    for key, flag in (("force_threshold_nm", "--zero-force-nm"),
+                      ("speed_rad_s", "--zero-speed-rad-s"),
+                      ("max_travel_rad", "--zero-max-travel-rad")):
+        # checked even when zeroing is off: a bad value is never silently ignored
+        _bounded(ZeroSection, key, getattr(args, flag[2:].replace("-", "_")), flag)
     if not enabled:
         return None
     return ZeroSettings(

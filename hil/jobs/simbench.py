@@ -25,10 +25,13 @@ from hil.control.method import OUT_DTYPE, Controller, ControlMode
 from hil.errors import SafetyTripError, UsageError
 from hil.experiments.trial import LOG_DTYPE
 from hil.runtime.supervisor import Supervisor
+from hil.safety.config import SafetyConfig
 from hil.sim.plant import MotorFile, SimulatedGripper
 from hil.sim.samples import Sample
 
 STOP_COMPLETED = "completed"
+# A contact search may overshoot its ramp's end by a little before it gives up.
+ZERO_TRAVEL_MARGIN_RAD = 0.1
 
 
 @dataclass(frozen=True)
@@ -61,6 +64,18 @@ class ZeroResult:
     ticks: int
 
 
+def zero_supervisor(safety: SafetyConfig | None, settings: ZeroSettings,
+                    rate_hz: float) -> Supervisor:
+    """The supervisor of a contact search: the run's limits (force, torque, rates, link),
+    but positions are checked against the search's own travel, from where it starts
+    (before zeroing the run's joint frame is not known yet)."""
+    cfg = safety if safety is not None else SafetyConfig()
+    lim = cfg.limits.model_copy(update={
+        "position_min_rad": cfg.limits.position_min_rad,
+        "position_max_rad": settings.max_travel_rad + ZERO_TRAVEL_MARGIN_RAD})
+    return Supervisor(cfg.model_copy(update={"limits": lim}), rate_hz)
+
+
 class ContactSearch:
     """The zeroing routine, one tick at a time, for any bench.
 
@@ -74,7 +89,7 @@ class ContactSearch:
     """
 
     def __init__(self, settings: ZeroSettings, gains: GainsConfig, rate_hz: float,
-                 x0_rad: float):
+                 x0_rad: float, safety: SafetyConfig | None = None):
         self.settings = settings.check()
         self.rate_hz = float(rate_hz)
         self.x0_rad = float(x0_rad)
@@ -86,17 +101,31 @@ class ContactSearch:
         self.ctrl = Controller(gains, rate_hz, ControlMode.POSITION, position_cmd_rad=ramp)
         self.n_ticks = self.ctrl.n_ticks
         self.need = max(1, int(round(settings.debounce_s * rate_hz)))
+        self.supervisor = zero_supervisor(safety, settings, rate_hz)
+        self.supervisor.arm(self.ctrl)
         self.result: ZeroResult | None = None
+        self.trip = 0
         self._above = 0
         self._k = 0
         self._out = self.ctrl.out[0]
 
-    def step(self, x_raw_rad: float) -> float:
-        if self.result is not None:
+    def step(self, x_raw_rad: float, seq_echo: int | None = None, fresh: bool = True,
+             enabled: bool = True) -> float:
+        """This tick's joint torque; 0 once contact is found or the supervisor tripped
+        (``trip`` then holds the code: stop the motor, then raise :meth:`failure`).
+        ``seq_echo``, ``fresh`` and ``enabled`` come from the telemetry of a link (the
+        simulated bench: the tick count, True, True)."""
+        if self.result is not None or self.trip:
             return 0.0
-        tau = self.ctrl.step(x_raw_rad - self.x0_rad)
+        x = x_raw_rad - self.x0_rad
+        tau = self.ctrl.step(x)
         k = self._k
         self._k += 1
+        code = self.supervisor.check(k / self.rate_hz, x, k if seq_echo is None else seq_echo,
+                                     fresh, enabled, self.ctrl.out, tau)
+        if code:
+            self.trip = code
+            return 0.0
         out = self._out
         if k >= self.settle and out["f_rfob_nm"] > self.settings.force_threshold_nm:
             self._above += 1
@@ -113,7 +142,10 @@ class ContactSearch:
     def warm_up(self) -> None:
         """Step a copy once: the compiled tick loads (100s of ms the first time) before a
         real-time loop depends on it."""
-        copy.deepcopy(self.ctrl).step(0.0)
+        twin = copy.deepcopy(self.ctrl)
+        tau = twin.step(0.0)
+        self.supervisor.check(0.0, 0.0, -2, True, True, twin.out, tau)
+        self.supervisor.reset()
 
     @property
     def exhausted(self) -> bool:
@@ -121,6 +153,10 @@ class ContactSearch:
 
     def failure(self) -> SafetyTripError:
         s = self.settings
+        if self.trip:
+            sup = self.supervisor
+            return SafetyTripError(f"zeroing stopped by the supervisor: {sup.detail}",
+                                   reason=sup.trip.reason)
         return SafetyTripError(
             f"no contact within {s.max_travel_rad:g} rad of travel (RFOB force stayed "
             f"below {s.force_threshold_nm:g} N m): is an object in the gripper?",
@@ -141,11 +177,17 @@ class SimDirectBench:
         self.sample = sample
         self.offset_rad = 0.0
 
-    def zero(self, settings: ZeroSettings, gains: GainsConfig) -> ZeroResult:
+    def zero(self, settings: ZeroSettings, gains: GainsConfig,
+             safety: SafetyConfig | None = None) -> ZeroResult:
+        """Contact search under the supervisor (``safety``: the run's limits); a trip
+        ends it torque-free and raises :class:`SafetyTripError`."""
         g = self.gripper
-        search = ContactSearch(settings, gains, self.rate_hz, g.measured_position_rad)
+        search = ContactSearch(settings, gains, self.rate_hz, g.measured_position_rad, safety)
         while not search.exhausted:
-            g.step_joint(search.step(g.measured_position_rad))
+            tau = search.step(g.measured_position_rad)
+            if search.trip:
+                break   # torque-free from here: the plant is not driven any more
+            g.step_joint(tau)
             if search.result is not None:
                 self.offset_rad = search.result.offset_rad
                 return search.result
@@ -170,6 +212,7 @@ class SimDirectBench:
         period = 1.0 / self.rate_hz
         check = supervisor.check
         supervisor.reset()
+        supervisor.arm(ctrl)   # the run's command rate limits
         t_wall0 = time.monotonic()
         start = 0
         rows = n

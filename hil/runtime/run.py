@@ -295,6 +295,7 @@ class BenchRun:
         drv = self.driver
         sup = self.supervisor
         sup.reset()
+        sup.arm(self.controller)   # the run's command rate limits
         n = self.n_slots
 
         ring: ShmRing | None = None

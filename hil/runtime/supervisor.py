@@ -15,7 +15,9 @@ calls too:
 ``force_command_limit``  ``|f_cmd_nm|`` of the running motion above the force limit
 ``torque_limit``         ``|tau_ref_nm|`` above the torque limit
 ``position_limit``       the measured joint angle outside [min, max]
-``force_limit``          ``|f_rfob_nm|`` (reaction force) above the force limit
+``force_limit``          ``|f_rfob_nm|`` (reaction force) above the force limit, or the
+                         peak force predicted from its rate and the velocity above it
+                         (:func:`hil.safety.limits.predict_peak_force`)
 ``amplifier_disabled``   the amplifier reports itself not enabled while running
 ``telemetry_timeout``    no fresh telemetry (one answering the latest command) for
                          ``telemetry_timeout_periods`` ticks
@@ -37,7 +39,8 @@ from __future__ import annotations
 import math
 
 from hil.safety.config import SafetyConfig
-from hil.safety.limits import make_safety, physical_check
+from hil.safety.limits import make_safety, physical_check, reset_safety
+from hil.safety.rate import reset_command_rate_limits, set_command_rate_limits
 from hil.safety.trips import CHECK_ORDER, Trip
 
 __all__ = ["CHECK_ORDER", "Supervisor", "Trip"]
@@ -78,10 +81,23 @@ class Supervisor:
         self.trip = Trip.NONE
         self.detail = ""
         self.trip_t_s = math.nan
+        reset_safety(self._safety)
         self._last_seq = -1
         self._same_seq = 0
         self._not_fresh = 0
         self._bad_since_s = math.nan
+
+    @property
+    def safety(self):
+        """The compiled core's record (:data:`hil.safety.limits.SAFETY_DTYPE`): limits and
+        the force prediction's state (``f_pred_nm``, ``f_pred_max_nm``)."""
+        return self._safety
+
+    def arm(self, controller: object) -> None:
+        """Give ``controller`` (a :class:`hil.control.method.Controller`) this supervisor's
+        command rate limits and restart its limiter; call before each run."""
+        set_command_rate_limits(controller.ctrl, self.cfg.limits)
+        reset_command_rate_limits(controller.ctrl)
 
     def check(self, t_s: float, position_rad: float, seq_echo: int, fresh: bool,
               enabled: bool, out: object, tau_nm: float) -> int:
@@ -151,8 +167,7 @@ class Supervisor:
                                f"{lim.torque_limit_nm:g}",
             Trip.POSITION_LIMIT: f"position {position_rad:.4g} rad outside "
                                  f"[{lim.position_min_rad:g}, {lim.position_max_rad:g}] rad",
-            Trip.FORCE_LIMIT: f"|f_rfob| = {abs(float(out['f_rfob_nm'])):.4g} Nm > "
-                              f"force_limit_nm = {lim.force_limit_nm:g}",
+            Trip.FORCE_LIMIT: self._force_text(out),
             Trip.AMPLIFIER_DISABLED: "the amplifier reports itself disabled",
             Trip.TELEMETRY_TIMEOUT: f"no fresh telemetry for {self._not_fresh} periods (limit "
                                     f"telemetry_timeout_periods = "
@@ -166,6 +181,16 @@ class Supervisor:
                                       f"unhealthy_s = {self._unhealthy_s:g} s)",
         }[trip]
         self.detail = f"{trip.reason} at t = {t_s:.4f} s: {text}"
+
+    def _force_text(self, out: object) -> str:
+        f = abs(float(out["f_rfob_nm"]))
+        lim = self.cfg.limits.force_limit_nm
+        if f > lim:
+            return f"|f_rfob| = {f:.4g} Nm > force_limit_nm = {lim:g}"
+        s = self._safety[0]
+        return (f"predicted peak force {abs(float(s['f_pred_nm'])):.4g} Nm > force_limit_nm = "
+                f"{lim:g} (|f_rfob| = {f:.4g} Nm rising at {float(s['f_rate_nm_s']):.4g} Nm/s, "
+                f"v = {float(out['v_rad_s']):.4g} rad/s)")
 
     def latch_external(self, trip: Trip, t_s: float, detail: str) -> None:
         """Record a stop decided outside :meth:`check` (overrun, lost link, exception)."""
