@@ -29,7 +29,7 @@ class LimitsConfig(StrictModel):
     torque_limit_nm: Annotated[float, Field(gt=0, le=100)] = 15.0
     # Command rate limits (hil.safety.rate), applied inside the controller's command stage.
     position_rate_limit_rad_s: Annotated[float, Field(gt=0, le=1000)] = 5.0
-    force_rate_limit_nm_s: Annotated[float, Field(gt=0, le=10_000)] = 10.0
+    force_rate_limit_nm_s: Annotated[float, Field(gt=0, le=10_000)] = 100.0
     # Force prediction (hil.safety.limits): the RFOB's lag and the finger's joint inertia.
     force_predict_lag_s: Annotated[float, Field(ge=0, le=0.1)] = 1.25e-3
     finger_inertia_kgm2: Annotated[float, Field(gt=0, le=1.0)] = 1.5e-5

@@ -3,8 +3,8 @@
 A step in a command is what drives the finger into the object faster than any check can
 react (a force step to 11.9 N m reached 18 N m on erasers at 490 rad/s): the force loop
 of eq. (3) is an undamped integrator on a stiff object, so its overshoot grows with the
-command's rate (measured: 0.003 N m over a 2 N m ramp at 5 N m/s, 0.08 N m at 20 N m/s,
-0.35 N m at 100 N m/s on the samples of Table 2). :func:`limit_command_rates` slews each
+command's rate (measured, no trip: 0.003 N m over a 1.98 N m ramp at 5 N m/s, 0.08 N m
+at 20 N m/s, 0.35 N m at 100 N m/s, worst sample of Table 2). :func:`limit_command_rates` slews each
 command towards its target by at most ``rate x period`` per tick.
 
 Its limits and state live in the controller's own record (:data:`RATE_FIELDS`, part of
@@ -15,8 +15,14 @@ there. The first tick after a reset starts the position command from the measure
 position and the force command from zero: a run that begins away from its first command
 ramps to it instead of jumping.
 
-The defaults (5 rad/s, 10 N m/s, ``configs/safety.toml``) leave the paper's commands
-untouched: eq. (19) moves at most 1.32 rad/s, eq. (20) 0.75 N m/s.
+The defaults (5 rad/s, 100 N m/s, ``configs/safety.toml``) leave the paper's commands and
+its replays untouched: eq. (19) moves at most 1.32 rad/s, eq. (20) 0.75 N m/s, and the
+recorded responses MRS replays change at most 3.1 rad/s and 84 N m/s (position control on
+wood blocks, 1-10 kHz, encoder and RFOB noise included). A tighter force rate lets a force
+step settle without a trip (10 N m/s: steps to 11.88 N m complete on every sample); the
+default leaves the rest of a fast step to the predicted-force trip
+(:func:`hil.safety.limits.predict_peak_force`), which holds the force promise either way
+(docs/runtime.md).
 """
 
 from __future__ import annotations
