@@ -12,6 +12,7 @@ from _runtime_helpers import NO_RT, in_process_amp
 from hil.control.config import load_gains
 from hil.control.method import Controller, ControlMode
 from hil.jobs.simbench import SimDirectBench
+from hil.runtime.config import LoopConfig
 from hil.runtime.run import BenchRun
 from hil.runtime.supervisor import Supervisor
 from hil.safety.config import LimitsConfig, SafetyConfig
@@ -26,6 +27,9 @@ LIMITS_NM = (2.0, 12.0)
 STEP_AT_S = 0.1
 DURATION_S = 1.6        # long enough for a 10 N m/s-limited step to 11.88 N m to arrive
 POSITION_STEP_RAD = 1.5  # inside the position limits, far past every sample's limit force
+# The link runs are paced by the scheduler on a shared 2-core VM: stalls of 10-100 ms must
+# not end a run as "overrun" (what is measured here is the force, not the loop's timing).
+PATIENT = NO_RT.model_copy(update={"scheduler": LoopConfig(max_consecutive_late_s=5.0)})
 
 
 def safety(limit_nm: float) -> SafetyConfig:
@@ -116,7 +120,7 @@ def over_link(kind: str, sample: str, limit_nm: float, rate_hz: float = RATE) ->
         drv = sim.driver(rate_hz=rate_hz)
         ctrl = controller(kind, sample, limit_nm, rate_hz)
         run = BenchRun(drv, ctrl, rate_hz=rate_hz, duration_s=None,
-                       supervisor=Supervisor(safety(limit_nm), rate_hz), scheduler_cfg=NO_RT,
+                       supervisor=Supervisor(safety(limit_nm), rate_hz), scheduler_cfg=PATIENT,
                        keep_log=False, close_driver=True)
         res = run.run()
         # the run is over: the amplifier must be torque-free, whatever stopped it
