@@ -113,3 +113,32 @@ def test_zeroing_runs_under_the_supervisor():
         g.step_joint(0.0)
         peak = max(peak, g.truth.contact_force_nm)
     assert peak <= PROMISE * 2.0
+
+
+@pytest.mark.slow
+def test_zeroing_over_a_virtual_link_runs_under_the_supervisor(tmp_path):
+    """The same over the link (LinkBench.zero, scheduler-paced): a threshold of 0.9 N m
+    (inside the CLI's bound) with a 0.5 N m force limit trips force_limit, and the
+    amplifier is left torque-free."""
+    from hil.jobs.jobs import BenchSpec
+    from hil.jobs.linkbench import LinkBench
+
+    cfg = tmp_path / "safety.toml"
+    cfg.write_text("[limits]\nforce_limit_nm = 0.5\n")
+    spec = BenchSpec(link="virtual", sample="wood_blocks", gap_rad=0.1, watchdog_ms=1000.0,
+                     safety_path=cfg)
+    bench = LinkBench(spec, RATE)
+    try:
+        with pytest.raises(SafetyTripError) as ei:
+            bench.zero(ZeroSettings(force_threshold_nm=0.9), load_gains(), safety(0.5))
+        assert ei.value.reason == "force_limit", str(ei.value)
+        amp = bench.sim.amp
+        assert amp.torque_free and amp.state.name != "ENABLED"
+        plant = bench.sim.plant
+        peak = plant.truth.contact_force_nm
+        for _ in range(int(AFTER_TRIP_S * RATE)):
+            plant.step(0.0)
+            peak = max(peak, plant.truth.contact_force_nm)
+        assert peak <= PROMISE * 0.5   # the force when it tripped, falling after
+    finally:
+        bench.close()
