@@ -1,7 +1,8 @@
 """The force promise, measured: peak TRUE contact force / force_limit_nm on every sample
-of Table 2, for force steps to 0.99 x the limit, position steps to 1.5 rad and ramps to
-0.9 x the limit, at 2 and 12 N m, on the in-process simulated bench and over the python-can
-virtual link (BenchRun + the simulated amplifier), 0.3 s after any trip included.
+of Table 2, for force steps to 0.99 x the limit, position steps to 1.5 rad, an MRS
+replay of a demonstration stepping both, and ramps to 0.9 x the limit, at 2 and 12 N m,
+on the in-process simulated bench and over the python-can virtual link (BenchRun + the
+simulated amplifier), 0.3 s after any trip included.
 
     .venv/bin/python bench/bench_force_promise.py [--rates 1000 2000 4000] [--no-link]
 
@@ -27,7 +28,7 @@ from _safety_helpers import (  # noqa: E402
     sim_direct,
 )
 
-KINDS = ("force_step", "position_step", "force_ramp", "position_ramp")
+KINDS = ("force_step", "position_step", "mrs_step", "force_ramp", "position_ramp")
 
 
 def main() -> None:

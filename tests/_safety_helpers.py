@@ -9,6 +9,7 @@ from dataclasses import dataclass
 import numpy as np
 from _runtime_helpers import NO_RT, in_process_amp
 
+from hil.adaptation.demonstration import Demonstration
 from hil.control.config import load_gains
 from hil.control.method import Controller, ControlMode
 from hil.jobs.simbench import SimDirectBench
@@ -51,6 +52,13 @@ def controller(kind: str, sample: str, limit_nm: float, rate_hz: float = RATE
     if kind == "position_step":
         cmd = np.where(t >= STEP_AT_S, POSITION_STEP_RAD, 0.0)
         return Controller(gains, rate_hz, ControlMode.POSITION, position_cmd_rad=cmd)
+    if kind == "mrs_step":   # a replayed demonstration whose position and force both step
+        x = np.where(t >= STEP_AT_S, POSITION_STEP_RAD, 0.0)
+        f = np.where(t >= STEP_AT_S, 0.99 * limit_nm, 0.0)
+        demo = Demonstration(rate_hz=rate_hz, position_rad=x, velocity_rad_s=np.zeros_like(t),
+                             acceleration_rad_s2=np.zeros_like(t), force_nm=f,
+                             mode="position", sample=sample)
+        return Controller(gains, rate_hz, ControlMode.MRS, demo_a=demo)
     if kind == "force_ramp":   # 0.9 x the limit in 1 s
         cmd = np.clip((t - STEP_AT_S) * 0.9 * limit_nm, 0.0, 0.9 * limit_nm)
         return Controller(gains, rate_hz, ControlMode.FORCE, force_cmd_nm=cmd)

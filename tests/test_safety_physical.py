@@ -35,15 +35,16 @@ from hil.sim.samples import load_samples
 
 
 @pytest.mark.parametrize("limit_nm", LIMITS_NM)
-@pytest.mark.parametrize("kind", ["force_step", "position_step"])
+@pytest.mark.parametrize("kind", ["force_step", "position_step", "mrs_step"])
 def test_steps_never_press_past_the_limit_on_the_simulated_bench(kind, limit_nm):
     worst = []
     for sample in SAMPLES:
         reason, peak, detail = sim_direct(kind, sample, limit_nm)
         worst.append((peak / limit_nm, sample, reason))
         assert peak <= PROMISE * limit_nm, (sample, reason, detail, peak)
-        # a step that would press past the limit does not report "completed"
         assert reason in ("completed", "force_limit", "position_limit"), (sample, detail)
+        # a run that pressed up to the limit does not report "completed"
+        assert reason != "completed" or peak < 0.9 * limit_nm, (sample, peak)
     # measured: the worst sample reaches 0.98-1.00 x the limit (it did press to it)
     assert max(worst)[0] > 0.9, worst
 
@@ -71,12 +72,13 @@ def test_a_position_step_on_erasers_past_2_nm_is_not_completed():
 
 @pytest.mark.slow
 @pytest.mark.parametrize("limit_nm", LIMITS_NM)
-@pytest.mark.parametrize("kind", ["force_step", "position_step"])
+@pytest.mark.parametrize("kind", ["force_step", "position_step", "mrs_step"])
 def test_steps_never_press_past_the_limit_over_a_virtual_link(kind, limit_nm):
     for sample in SAMPLES:
         reason, peak, detail = over_link(kind, sample, limit_nm)
         assert peak <= PROMISE * limit_nm, (sample, reason, detail, peak)
         assert reason in ("completed", "force_limit", "position_limit"), (sample, detail)
+        assert reason != "completed" or peak < 0.9 * limit_nm, (sample, peak)
 
 
 @pytest.mark.slow
