@@ -19,8 +19,9 @@ The defaults (5 rad/s, 100 N m/s, ``configs/safety.toml``) leave the paper's com
 its replays untouched: eq. (19) moves at most 1.32 rad/s, eq. (20) 0.75 N m/s, and the
 recorded responses MRS replays change at most 3.1 rad/s and 84 N m/s (position control on
 wood blocks, 1-10 kHz, encoder and RFOB noise included). A tighter force rate lets a force
-step settle without a trip (10 N m/s: steps to 11.88 N m complete on every sample); the
-default leaves the rest of a fast step to the predicted-force trip
+step settle without a trip (10 N m/s: steps to 11.88 N m complete on erasers and wood
+blocks, the softer samples reach the position limit first); the default leaves the rest
+of a fast step to the predicted-force trip
 (:func:`hil.safety.limits.predict_peak_force`), which holds the force promise either way
 (docs/runtime.md).
 """
