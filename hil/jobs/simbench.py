@@ -9,7 +9,8 @@ controller's output plus the plant's ground truth (hil.experiments.trial.LOG_DTY
 handed to the writer every ``block_s`` of simulated time.
 
 The contact-zeroing routine runs here the same way it runs at the bench: a slow
-closing ramp under position control until the RFOB force passes a small threshold.
+closing ramp under position control until the RFOB force passes a small threshold,
+checked every tick by the same supervisor as a run (:func:`zero_supervisor`).
 """
 
 from __future__ import annotations
@@ -71,7 +72,6 @@ def zero_supervisor(safety: SafetyConfig | None, settings: ZeroSettings,
     (before zeroing the run's joint frame is not known yet)."""
     cfg = safety if safety is not None else SafetyConfig()
     lim = cfg.limits.model_copy(update={
-        "position_min_rad": cfg.limits.position_min_rad,
         "position_max_rad": settings.max_travel_rad + ZERO_TRAVEL_MARGIN_RAD})
     return Supervisor(cfg.model_copy(update={"limits": lim}), rate_hz)
 
