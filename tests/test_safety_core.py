@@ -53,7 +53,7 @@ def test_the_limiter_starts_from_the_measured_position_and_zero_force():
     x = np.full(100, 0.5)
     ctrl = Controller(load_gains(), RATE, ControlMode.POSITION, position_cmd_rad=x)
     ctrl.step(0.3)
-    assert ctrl.out[0]["x_cmd_rad"] == pytest.approx(0.3 + 5.0 / RATE)
+    assert ctrl.out[0]["x_cmd_rad"] == pytest.approx(0.3 + 20.0 / RATE)
 
 
 @pytest.mark.parametrize("mode", ["position", "force"])

@@ -15,8 +15,9 @@ there. The first tick after a reset starts the position command from the measure
 position and the force command from zero: a run that begins away from its first command
 ramps to it instead of jumping.
 
-The defaults (5 rad/s, 100 N m/s, ``configs/safety.toml``) leave the paper's commands and
-its replays untouched: eq. (19) moves at most 1.32 rad/s, eq. (20) 0.75 N m/s, and the
+The defaults (20 rad/s, 100 N m/s, ``configs/safety.toml``) leave the paper's commands,
+the grasp cycles (hil.control.commands: up to 9.3 rad/s opening and closing) and the
+replays untouched: eq. (19) moves at most 1.32 rad/s, eq. (20) 0.75 N m/s, and the
 recorded responses MRS replays change at most 3.1 rad/s and 84 N m/s (position control on
 wood blocks, 1-10 kHz, encoder and RFOB noise included). A tighter force rate lets a force
 step settle without a trip (10 N m/s: steps to 11.88 N m complete on erasers and wood
