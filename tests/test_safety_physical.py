@@ -6,9 +6,9 @@ the python-can virtual link with the simulated amplifier (BenchRun: the host tri
 zero torque and DISABLE; the amplifier is then torque-free and the plant is stepped on
 with no torque for 0.3 s, which is what a disabled amplifier gives a real finger).
 
-Measured (2 kHz): worst true peak over all steps 0.996 x the limit (position steps: vinyl
-balls at 2 N m, erasers at 12 N m); every ramp to 0.9 x the limit completes, peaking at
-0.898-0.904 x the limit (bench/bench_force_promise.py, figures in docs/runtime.md).
+Measured (2 kHz): worst true peak over all steps 0.995 x the limit (MRS step on wood blocks
+at 12 N m); every ramp to 0.9 x the limit completes, peaking at 0.898-0.904 x the limit
+(bench/bench_force_promise.py, figures at 1-4 kHz in docs/runtime.md).
 """
 
 from __future__ import annotations
@@ -67,7 +67,7 @@ def test_a_position_step_on_erasers_past_2_nm_is_not_completed():
     reason, peak, detail = sim_direct("position_step", "erasers", 2.0)
     assert reason == "force_limit"
     assert "predicted peak force" in detail or "|f_rfob|" in detail
-    assert peak <= PROMISE * 2.0   # measured 1.986 N m
+    assert peak <= PROMISE * 2.0   # measured 1.939 N m
 
 
 @pytest.mark.slow
@@ -96,7 +96,7 @@ def test_the_prediction_trips_before_the_rfob_reads_the_limit():
     reason, peak, detail = sim_direct("position_step", "wood_blocks", 2.0)
     assert reason == "force_limit" and "predicted peak force" in detail, detail
     f_rfob = float(detail.split("|f_rfob| = ")[1].split(" ")[0])
-    assert f_rfob < 2.0   # measured 1.911 N m
+    assert f_rfob < 2.0   # measured 1.79 N m
 
 
 def test_zeroing_runs_under_the_supervisor():
