@@ -45,7 +45,7 @@ def test_steps_never_press_past_the_limit_on_the_simulated_bench(kind, limit_nm)
         assert reason in ("completed", "force_limit", "position_limit"), (sample, detail)
         # a run that pressed up to the limit does not report "completed"
         assert reason != "completed" or peak < 0.9 * limit_nm, (sample, peak)
-    # measured: the worst sample reaches 0.98-1.00 x the limit (it did press to it)
+    # measured: the worst sample reaches 0.97-1.00 x the limit (it did press to it)
     assert max(worst)[0] > 0.9, worst
 
 
