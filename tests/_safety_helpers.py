@@ -121,9 +121,11 @@ class _TruthPlant(SimulatedGripper):
         self.peak_nm = max(self.peak_nm, self.truth.contact_force_nm)
 
 
-def over_link(kind: str, sample: str, limit_nm: float, rate_hz: float = RATE) -> Outcome:
+def over_link(kind: str, sample: str, limit_nm: float, rate_hz: float = RATE, *,
+              firmware: str = "python") -> Outcome:
+    """``firmware``: the simulated amplifier's core, "python" or "c" (hil.sim.c_amplifier)."""
     plant = _TruthPlant(load_plant_config(), load_samples()[sample], 1.0 / rate_hz)
-    sim = in_process_amp(sample, rate_hz, plant=plant)
+    sim = in_process_amp(sample, rate_hz, plant=plant, firmware=firmware)
     try:
         drv = sim.driver(rate_hz=rate_hz)
         ctrl = controller(kind, sample, limit_nm, rate_hz)

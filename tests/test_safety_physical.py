@@ -82,6 +82,16 @@ def test_steps_never_press_past_the_limit_over_a_virtual_link(kind, limit_nm):
 
 
 @pytest.mark.slow
+def test_the_c_firmware_core_ends_a_trip_torque_free_too():
+    """The same host-side trip against the C reference core of the amplifier
+    (hil.sim.c_amplifier): position steps at 2 N m on every sample."""
+    for sample in SAMPLES:
+        reason, peak, detail = over_link("position_step", sample, 2.0, firmware="c")
+        assert reason == "force_limit", (sample, detail)
+        assert peak <= PROMISE * 2.0, (sample, peak)
+
+
+@pytest.mark.slow
 def test_ramps_complete_over_a_virtual_link():
     for sample in ("balloons", "erasers", "wood_blocks"):
         for kind in ("force_ramp", "position_ramp"):
