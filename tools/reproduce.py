@@ -45,6 +45,8 @@ def add_subparser(subparsers: Any) -> None:
     p.add_argument("--gains", type=Path, default=None, metavar="FILE", help="gains TOML (default configs/gains.toml)")
     p.add_argument("--motor", type=Path, default=None, metavar="FILE",
                    help="motor and simulated-plant TOML (default configs/motor.toml)")
+    p.add_argument("--safety", type=Path, default=None, metavar="FILE",
+                   help="safety limits TOML every trial runs under (default configs/safety.toml)")
     p.add_argument("--seed", type=int, default=0, metavar="N", help="base noise seed (default 0)")
     p.add_argument("--rate-hz", type=float, default=10_000.0, metavar="R", help="loop rate (default 10000)")
     p.add_argument("--rates", default=None, metavar="LIST",
@@ -134,7 +136,7 @@ def run(args: argparse.Namespace) -> int:
     keep = parse_trials(args.trial, experiments, patterns, samples, samples_path)
     base = rp.ReproduceConfig(
         experiments=experiments, patterns=patterns, samples_path=samples_path, gains_path=args.gains,
-        motor_path=args.motor,
+        motor_path=args.motor, safety_path=args.safety,
         rate_hz=args.rate_hz, duration_s=args.duration_s, repeats=args.repeats, seed=args.seed,
         jobs=args.jobs,
     )

@@ -2,25 +2,71 @@
 satisfy the estimated impedance of the current object C, eqs. (14)-(18)::
 
     den     = f_A - f_B + k (x_B - x_A) + d (x'_B - x'_A) + m (x''_B - x''_A)
-    alpha_A = (H - f_B + k x_B + d x'_B + m x''_B) / den
+    num     = H - f_B + k x_B + d x'_B + m x''_B
+    alpha_A = num / den
 
-Fallback to alpha_A = 1 (plain MRS with A) while the estimator has no estimate
-(the warm-up of Section II-D) or when |den| < den_min. alpha_A is also clamped
-to [alpha_min, alpha_max], a safety bound the paper does not have.
+Two rules, chosen by ``adaptation.method`` (``METHOD_PAPER`` / ``METHOD_ROBUST``):
+
+``paper`` (:func:`alpha_step`), the paper's literal rule: alpha_A = 1 (plain MRS
+with A) while the estimator has no estimate (the warm-up of Section II-D) or when
+|den| < den_min (0.001 N m); otherwise num / den, clamped to [alpha_min,
+alpha_max] (the clamp is ours). den can change sign between two ticks without
+ever landing inside the +-den_min band, and then alpha_A jumps from one clamp
+to the other in one tick (docs/control.md).
+
+``robust`` (:func:`alpha_step_robust`, the default), of our design:
+
+1. an exponentially weighted least-squares fit of ``den alpha = num`` over the
+   last ``window_s`` with a prior at the previous alpha_A::
+
+       alpha_ls = (S_dn + lam2 alpha_prev) / (S_dd + lam2),
+       S_dd = <den^2>, S_dn = <den num>,  lam2 = (den_rel_min * F)^2,
+       F = max(|f_A|, |f_B|, force_floor_nm)
+
+   S_dd is a sum of squares, so it never changes sign; where den is small
+   against the forces (|den| << den_rel_min F) the prior holds alpha_A where it
+   was instead of jumping, and where |den| >> den_rel_min F it is the paper's
+   num / den (averaged over a window much shorter than the motion);
+2. a rate limit: alpha_A moves by at most ``max_rate_per_ms`` per millisecond
+   (from 1 at the end of the warm-up too);
+3. admissibility: alpha_A is kept inside the interval where the blended position
+   x_B + alpha (x_A - x_B) lies in [position_min_rad, position_max_rad] (the
+   safety range), intersected with [alpha_min, alpha_max]. Admissibility wins
+   over the rate limit when both cannot hold (the interval itself moved). A
+   grasp never pulls: the controller clips the blended force command at 0
+   (hil.control.method) rather than bending alpha_A to it, because near first
+   contact f_A - f_B is of the size of the noise and a bound -f_B / (f_A - f_B)
+   would throw alpha_A about.
+
+``fallback`` says which of these decided the tick (FALLBACK_*); the experiment
+harness counts them per trial.
 """
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 from numba import njit
 
+METHOD_PAPER = 0
+METHOD_ROBUST = 1
+METHODS = {"paper": METHOD_PAPER, "robust": METHOD_ROBUST}
+
 FALLBACK_NONE = 0
 FALLBACK_WARMUP = 1
-FALLBACK_SMALL_DEN = 2
-FALLBACK_CLAMPED = 3
+FALLBACK_SMALL_DEN = 2      # paper: |den| < den_min; robust: the prior outweighs the data
+FALLBACK_CLAMPED = 3        # [alpha_min, alpha_max]
+FALLBACK_RATE_LIMITED = 4   # robust: the rate limit held alpha_A back
+FALLBACK_ADMISSIBLE = 5     # robust: the position range or a non-pulling force held alpha_A back
+FALLBACK_TEXT = {
+    FALLBACK_NONE: "none", FALLBACK_WARMUP: "warm-up", FALLBACK_SMALL_DEN: "small den",
+    FALLBACK_CLAMPED: "clamped", FALLBACK_RATE_LIMITED: "rate limited", FALLBACK_ADMISSIBLE: "admissible range",
+}
 
 ALPHA_DTYPE = np.dtype(
     [
+        ("method", "i8"),
         ("den_min", "f8"),
         ("alpha_min", "f8"),
         ("alpha_max", "f8"),
@@ -28,22 +74,57 @@ ALPHA_DTYPE = np.dtype(
         ("den", "f8"),
         ("fallback", "i8"),
         ("n_small_den", "i8"),
+        # robust rule
+        ("den_rel_min", "f8"),
+        ("force_floor_nm", "f8"),
+        ("ew_beta", "f8"),          # 1 - exp(-period / window)
+        ("max_step", "f8"),         # max |delta alpha_A| per tick
+        ("position_min_rad", "f8"),
+        ("position_max_rad", "f8"),
+        ("s_dd", "f8"),
+        ("s_dn", "f8"),
+        ("lam2", "f8"),
+        ("started", "i8"),
     ]
 )
 
 
-def make_alpha(den_min: float, alpha_min: float, alpha_max: float) -> np.ndarray:
+def make_alpha(
+    den_min: float,
+    alpha_min: float,
+    alpha_max: float,
+    *,
+    method: str = "paper",
+    period_s: float = 1e-4,
+    den_rel_min: float = 0.05,
+    force_floor_nm: float = 0.02,
+    window_s: float = 0.002,
+    max_rate_per_ms: float = 0.2,
+    position_min_rad: float = -math.inf,
+    position_max_rad: float = math.inf,
+) -> np.ndarray:
+    """The alpha record; ``method`` 'paper' (eqs. 14-18 as written) or 'robust' (module docstring)."""
+    if method not in METHODS:
+        raise ValueError(f"adaptation method {method!r}: choose from {', '.join(METHODS)}")
     rec = np.zeros(1, ALPHA_DTYPE)
-    rec[0]["den_min"] = den_min
-    rec[0]["alpha_min"] = alpha_min
-    rec[0]["alpha_max"] = alpha_max
-    rec[0]["alpha_a"] = 1.0
+    r = rec[0]
+    r["method"] = METHODS[method]
+    r["den_min"] = den_min
+    r["alpha_min"] = alpha_min
+    r["alpha_max"] = alpha_max
+    r["alpha_a"] = 1.0
+    r["den_rel_min"] = den_rel_min
+    r["force_floor_nm"] = force_floor_nm
+    r["ew_beta"] = 1.0 - math.exp(-period_s / window_s)
+    r["max_step"] = max_rate_per_ms * period_s * 1e3
+    r["position_min_rad"] = position_min_rad
+    r["position_max_rad"] = position_max_rad
     return rec
 
 
 @njit(cache=True)
 def alpha_step(al, have_estimate, m, d, k, h, xa, va, aa, fa, xb, vb, ab, fb):
-    """Return alpha_A for this tick (alpha_B = 1 - alpha_A)."""
+    """The paper's rule, eqs. (14)-(18): return alpha_A for this tick (alpha_B = 1 - alpha_A)."""
     r = al[0]
     den = fa - fb + k * (xb - xa) + d * (vb - va) + m * (ab - aa)
     r.den = den
@@ -67,11 +148,89 @@ def alpha_step(al, have_estimate, m, d, k, h, xa, va, aa, fa, xb, vb, ab, fb):
     return r.alpha_a
 
 
-class AlphaBlender:
-    """Python handle on the alpha record."""
+@njit(cache=True)
+def admissible_interval(r, xa, xb):
+    """[lo, hi] of alpha_A keeping the blended position in the safety range."""
+    lo = r.alpha_min
+    hi = r.alpha_max
+    # x_C = x_B + alpha (x_A - x_B) in [x_min, x_max]
+    dx = xa - xb
+    if dx != 0.0:
+        a1 = (r.position_min_rad - xb) / dx
+        a2 = (r.position_max_rad - xb) / dx
+        if a1 > a2:
+            a1, a2 = a2, a1
+        lo = max(lo, a1)
+        hi = min(hi, a2)
+    if lo > hi:  # no alpha keeps it in range (a recording itself outside): take the nearer of A, B
+        lo = hi = 1.0 if abs(1.0 - lo) <= abs(0.0 - lo) else 0.0
+    return lo, hi
 
-    def __init__(self, den_min: float = 0.001, alpha_min: float = -10.0, alpha_max: float = 11.0):
-        self.rec = make_alpha(den_min, alpha_min, alpha_max)
+
+@njit(cache=True)
+def alpha_step_robust(al, have_estimate, m, d, k, h, xa, va, aa, fa, xb, vb, ab, fb):
+    """The robust rule (module docstring): return alpha_A for this tick."""
+    r = al[0]
+    den = fa - fb + k * (xb - xa) + d * (vb - va) + m * (ab - aa)
+    num = h - fb + k * xb + d * vb + m * ab
+    r.den = den
+    prev = r.alpha_a
+    if have_estimate == 0:
+        r.fallback = FALLBACK_WARMUP
+        r.alpha_a = 1.0
+        return 1.0
+    f_scale = max(abs(fa), abs(fb), r.force_floor_nm)
+    lam2 = (r.den_rel_min * f_scale) ** 2
+    b = r.ew_beta
+    if r.started == 0:
+        r.s_dd = den * den
+        r.s_dn = den * num
+        r.started = 1
+    else:
+        r.s_dd += b * (den * den - r.s_dd)
+        r.s_dn += b * (den * num - r.s_dn)
+    r.lam2 = lam2
+    target = (r.s_dn + lam2 * prev) / (r.s_dd + lam2)
+    state = FALLBACK_NONE
+    if r.s_dd < lam2:
+        state = FALLBACK_SMALL_DEN
+        r.n_small_den += 1
+    step = target - prev
+    if step > r.max_step:
+        target = prev + r.max_step
+        state = FALLBACK_RATE_LIMITED
+    elif step < -r.max_step:
+        target = prev - r.max_step
+        state = FALLBACK_RATE_LIMITED
+    lo, hi = admissible_interval(r, xa, xb)
+    if target < lo:
+        target = lo
+        state = FALLBACK_CLAMPED if lo == r.alpha_min else FALLBACK_ADMISSIBLE
+    elif target > hi:
+        target = hi
+        state = FALLBACK_CLAMPED if hi == r.alpha_max else FALLBACK_ADMISSIBLE
+    r.fallback = state
+    r.alpha_a = target
+    return target
+
+
+@njit(cache=True)
+def blend_alpha(al, have_estimate, m, d, k, h, xa, va, aa, fa, xb, vb, ab, fb):
+    """alpha_A by the record's method (paper or robust)."""
+    if al[0].method == METHOD_ROBUST:
+        return alpha_step_robust(al, have_estimate, m, d, k, h, xa, va, aa, fa, xb, vb, ab, fb)
+    return alpha_step(al, have_estimate, m, d, k, h, xa, va, aa, fa, xb, vb, ab, fb)
+
+
+class AlphaBlender:
+    """Python handle on the alpha record (default: the paper's rule, as before)."""
+
+    def __init__(self, den_min: float = 0.001, alpha_min: float = -10.0, alpha_max: float = 11.0, **robust):
+        self.rec = make_alpha(den_min, alpha_min, alpha_max, **robust)
 
     def step(self, have_estimate: bool, m, d, k, h, xa, va, aa, fa, xb, vb, ab, fb) -> float:
-        return alpha_step(self.rec, 1 if have_estimate else 0, m, d, k, h, xa, va, aa, fa, xb, vb, ab, fb)
+        return blend_alpha(self.rec, 1 if have_estimate else 0, m, d, k, h, xa, va, aa, fa, xb, vb, ab, fb)
+
+    @property
+    def fallback(self) -> int:
+        return int(self.rec[0]["fallback"])

@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import math
 from pathlib import Path
+from typing import Literal
 
 from pydantic import Field
 
@@ -53,7 +54,15 @@ class EstimatorConfig(StrictModel):
 
 
 class AdaptationConfig(StrictModel):
-    den_min: float = Field(0.001, gt=0, le=10)
+    # "paper": eqs. (14)-(18) as written; "robust": hil.adaptation.alpha's windowed, rate-limited,
+    # admissible rule (docs/control.md).
+    method: Literal["paper", "robust"] = "robust"
+    den_min: float = Field(0.001, gt=0, le=10)  # paper rule: |den| below this -> alpha_A = 1
+    # robust rule: prior weight (den_rel_min * max(|f_A|, |f_B|, force_floor_nm))^2
+    den_rel_min: float = Field(0.05, gt=0, le=10)
+    force_floor_nm: float = Field(0.02, gt=0, le=100)
+    window_s: float = Field(0.002, gt=0, le=1)          # least-squares window (exponential)
+    max_rate_per_ms: float = Field(0.2, gt=0, le=1000)  # |delta alpha_A| per millisecond
     # Safety clamp on alpha_A (not in the paper): extrapolation beyond it is refused.
     alpha_min: float = Field(-10.0, ge=-1000, le=0)
     alpha_max: float = Field(11.0, ge=1, le=1000)

@@ -24,7 +24,7 @@ import enum
 import numpy as np
 from numba import njit
 
-from hil.adaptation.alpha import alpha_step, make_alpha
+from hil.adaptation.alpha import METHOD_ROBUST, blend_alpha, make_alpha
 from hil.adaptation.demonstration import Demonstration, check_pair
 from hil.control.config import GainsConfig
 from hil.control.excitation import ExcitationBuffers, excitation_step
@@ -33,6 +33,7 @@ from hil.control.law import force_reference_nm
 from hil.control.observers import make_observer, observer_step
 from hil.errors import UsageError
 from hil.estimation.impedance import STATUS_OK, EstimatorBuffers, estimator_step
+from hil.safety.config import LimitsConfig
 
 
 class ControlMode(enum.IntEnum):
@@ -55,6 +56,7 @@ OUT_DTYPE = np.dtype(
         ("v_rad_s", "f8"),
         ("a_rad_s2", "f8"),
         ("alpha_a", "f8"),
+        ("alpha_state", "f8"),
         ("den", "f8"),
         ("est_m", "f8"),
         ("est_d", "f8"),
@@ -70,7 +72,7 @@ OUT_DTYPE = np.dtype(
 OUT_UNITS = {
     "t_s": "s", "x_meas_rad": "rad", "x_cmd_rad": "rad", "f_cmd_nm": "N m", "x_fb_rad": "rad",
     "f_fb_nm": "N m", "f_rfob_nm": "N m", "f_dis_nm": "N m", "v_rad_s": "rad/s",
-    "a_rad_s2": "rad/s^2", "alpha_a": "1", "den": "N m", "est_m": "kg m^2",
+    "a_rad_s2": "rad/s^2", "alpha_a": "1", "alpha_state": "enum", "den": "N m", "est_m": "kg m^2",
     "est_d": "N m s/rad", "est_k": "N m/rad", "est_h": "N m", "est_ok": "bool",
     "est_status": "enum", "noise_nm": "N m", "tau_ref_nm": "N m",
 }
@@ -116,7 +118,7 @@ def controller_tick(
     e = est[0]
     alpha = 1.0
     if r.mode == 3:  # ADAPTIVE: blend A (cols 0-3) and B (cols 4-7), eqs. (10)-(18)
-        alpha = alpha_step(
+        alpha = blend_alpha(
             al, e.have_estimate, e.m, e.d, e.k, e.h,
             table[k, 0], table[k, 1], table[k, 2], table[k, 3],
             table[k, 4], table[k, 5], table[k, 6], table[k, 7],
@@ -124,6 +126,8 @@ def controller_tick(
         beta = 1.0 - alpha
         x_cmd = alpha * table[k, 0] + beta * table[k, 4]
         f_cmd = alpha * table[k, 3] + beta * table[k, 7]
+        if al[0].method == METHOD_ROBUST and f_cmd < 0.0:  # a grasp never pulls (hil.adaptation.alpha)
+            f_cmd = 0.0
     else:
         x_cmd = table[k, 0]
         f_cmd = table[k, 3]
@@ -146,6 +150,7 @@ def controller_tick(
     o.v_rad_s = v
     o.a_rad_s2 = a
     o.alpha_a = alpha
+    o.alpha_state = al[0].fallback
     o.den = al[0].den
     o.est_m = e.m
     o.est_d = e.d
@@ -175,7 +180,10 @@ class Controller:
         force_cmd_nm: np.ndarray | None = None,
         demo_a: Demonstration | None = None,
         demo_b: Demonstration | None = None,
+        limits: LimitsConfig | None = None,
     ):
+        """``limits``: the safety range the robust alpha keeps a blended position in
+        (default: the defaults of configs/safety.toml's [limits])."""
         gains.check_rate(rate_hz)
         mode = ControlMode(mode)
         self.gains = gains
@@ -216,7 +224,13 @@ class Controller:
         )
         self.estimator = EstimatorBuffers(g, gains.estimator.window_s, period_s, gains.estimator.min_relative_pivot)
         ad = gains.adaptation
-        self.alpha = make_alpha(ad.den_min, ad.alpha_min, ad.alpha_max)
+        lim = limits if limits is not None else LimitsConfig()
+        self.alpha = make_alpha(
+            ad.den_min, ad.alpha_min, ad.alpha_max, method=ad.method, period_s=period_s,
+            den_rel_min=ad.den_rel_min, force_floor_nm=ad.force_floor_nm, window_s=ad.window_s,
+            max_rate_per_ms=ad.max_rate_per_ms, position_min_rad=lim.position_min_rad,
+            position_max_rad=lim.position_max_rad,
+        )
         self.out = np.zeros(1, OUT_DTYPE)
         self._tick = 0
         self._args = (

@@ -13,7 +13,10 @@ Plan, then run:
    pool; a replay is submitted as soon as its demonstrations exist.
 
 Every trial calls the one compiled implementation of the method
-(``hil.experiments.trial.run_direct``); nothing here re-implements it.
+(``hil.experiments.trial.run_direct``); nothing here re-implements it. Every
+trial (demonstrations included) runs under the bench's safety limits
+(configs/safety.toml, or ``safety_path``): a trial that trips stops there and
+is recorded as failed, with its reason and time.
 
 Noise seeds (recorded with every trial in the results)::
 
@@ -28,6 +31,7 @@ numbers at any number of jobs.
 
 from __future__ import annotations
 
+import math
 import multiprocessing
 import os
 import signal
@@ -53,8 +57,9 @@ from hil.experiments.patterns import (
     resolve_pattern,
     row_notes,
 )
-from hil.experiments.results import Results, TrialRecord, summarize
-from hil.experiments.trial import TrialResult, run_direct
+from hil.experiments.results import STAT_FIELDS, Results, TrialRecord, summarize
+from hil.experiments.trial import TrialResult, rmse, run_direct
+from hil.safety.config import LimitsConfig, load_safety_config
 from hil.sim.plant import MotorFile, SimulatedGripper, load_plant_config
 from hil.sim.samples import DEFAULT_SAMPLES_PATH, Sample, load_samples
 
@@ -77,6 +82,7 @@ class ReproduceConfig:
     samples_path: Path | None = None    # None: configs/samples/table2.toml
     gains_path: Path | None = None      # None: configs/gains.toml
     motor_path: Path | None = None      # None: configs/motor.toml
+    safety_path: Path | None = None     # None: configs/safety.toml (the bench's limits)
     rate_hz: float = 10_000.0
     duration_s: float = 10.0
     repeats: int = 1
@@ -120,6 +126,7 @@ class Plan:
     samples: dict[str, Sample]
     gains: GainsConfig
     plant: MotorFile
+    limits: LimitsConfig
     resolved: list[PatternSamples]
     demos: list[DemoTask]
     replays: list[ReplayTask]
@@ -152,6 +159,7 @@ def plan(config: ReproduceConfig) -> Plan:
     gains = load_gains(config.gains_path)
     gains.check_rate(config.rate_hz)
     plant_cfg = load_plant_config(config.motor_path)
+    limits = load_safety_config(config.safety_path).limits
 
     resolved = [resolve_pattern(p, samples, e, samples_path) for e in config.experiments for p in config.patterns]
     notes = [n for e in config.experiments for n in row_notes(samples, e, samples_path)]
@@ -184,7 +192,8 @@ def plan(config: ReproduceConfig) -> Plan:
                         trial_seed(config.seed, e, r, pat.number, num, method),
                         keep_log=r == 0 and (e, pat.number, num, method) in keep,
                     ))
-    return Plan(config, samples_path, samples, gains, plant_cfg, resolved, list(demos.values()), replays, notes)
+    return Plan(config, samples_path, samples, gains, plant_cfg, limits, resolved, list(demos.values()), replays,
+                notes)
 
 
 # --- worker side: state set once per process, tasks carry only names, seeds and arrays ---
@@ -193,9 +202,9 @@ _CTX: dict = {}
 
 
 def _init_worker(gains: GainsConfig, plant_cfg: MotorFile, samples: dict[str, Sample], rate_hz: float,
-                 duration_s: float) -> None:
+                 duration_s: float, limits: LimitsConfig) -> None:
     _CTX.update(
-        gains=gains, plant=plant_cfg, samples=samples, rate_hz=rate_hz,
+        gains=gains, plant=plant_cfg, samples=samples, rate_hz=rate_hz, limits=limits,
         commands={
             "position": paper_position_command(rate_hz, duration_s),
             "force": paper_force_command(rate_hz, duration_s),
@@ -214,10 +223,42 @@ def _gripper(sample: str, seed: int) -> SimulatedGripper:
     return SimulatedGripper(_CTX["plant"], _CTX["samples"][sample], 1.0 / _CTX["rate_hz"], seed=seed)
 
 
-def _rmse(result: TrialResult, experiment: str) -> tuple[float, float]:
+def _rmse(result: TrialResult, experiment: str, method: str = "demo") -> tuple[float, float]:
+    """(truth, measured) RMSE of a trial; a failed trial never helps the proposed method.
+
+    A failed proposed trial counts at least the error of not grasping at all (the
+    reference's own RMS, the RMSE of a zero response), however late it tripped; a failed
+    MRS trial counts only the error of the ticks before its trip (what it achieved while
+    it ran), not the released finger's. Both choices are the ones least favourable to
+    the proposed method (docs/reproduction.md).
+    """
     if experiment == "position":
-        return result.rmse_position_true_rad, result.rmse_position_measured_rad
-    return result.rmse_force_true_nm, result.rmse_force_measured_nm
+        true_x, meas_x, ref = result.log["true_position_rad"], result.log["x_fb_rad"], result.reference_position_rad
+    else:
+        true_x, meas_x, ref = result.log["true_force_nm"], result.log["f_fb_nm"], result.reference_force_nm
+    if not result.failed:
+        return rmse(true_x, ref), rmse(meas_x, ref)
+    n = max(result.stats.ticks_run - 1, 1)  # the tripping tick's command was never applied
+    if method == "proposed":
+        floor = float(np.sqrt(np.mean(np.asarray(ref) ** 2)))
+        return max(rmse(true_x, ref), floor), max(rmse(meas_x, ref), floor)
+    return rmse(true_x[:n], ref[:n]), rmse(meas_x[:n], ref[:n])
+
+
+def _stats_info(result: TrialResult) -> dict:
+    st = result.stats
+    return {
+        "failed": st.failed,
+        "safety_trips": st.safety_trips,
+        "trip_time_s": st.trip_time_s,
+        "max_abs_tau_nm": st.max_abs_tau_nm,
+        "max_true_force_nm": st.max_true_force_nm,
+        "alpha_clamped_fraction": st.alpha_clamped_fraction,
+        "alpha_fallback_fraction": st.alpha_fallback_fraction,
+        "den_sign_changes": st.den_sign_changes,
+        "max_alpha_step_per_ms": st.max_alpha_step * result.rate_hz / 1000.0,
+        "min_force_command_nm": st.min_force_command_nm if math.isfinite(st.min_force_command_nm) else None,
+    }
 
 
 def _run_demo(task: DemoTask) -> tuple[DemoTask, np.ndarray, dict]:
@@ -225,15 +266,15 @@ def _run_demo(task: DemoTask) -> tuple[DemoTask, np.ndarray, dict]:
     t0 = time.process_time()
     rate, cmd = _CTX["rate_hz"], _CTX["commands"][task.experiment]
     if task.experiment == "position":
-        ctrl = Controller(_CTX["gains"], rate, ControlMode.POSITION, position_cmd_rad=cmd)
-        res = run_direct(ctrl, _gripper(task.sample, task.seed), reference_position_rad=cmd)
+        ctrl = Controller(_CTX["gains"], rate, ControlMode.POSITION, position_cmd_rad=cmd, limits=_CTX["limits"])
+        res = run_direct(ctrl, _gripper(task.sample, task.seed), reference_position_rad=cmd, limits=_CTX["limits"])
     else:
-        ctrl = Controller(_CTX["gains"], rate, ControlMode.FORCE, force_cmd_nm=cmd)
-        res = run_direct(ctrl, _gripper(task.sample, task.seed), reference_force_nm=cmd)
+        ctrl = Controller(_CTX["gains"], rate, ControlMode.FORCE, force_cmd_nm=cmd, limits=_CTX["limits"])
+        res = run_direct(ctrl, _gripper(task.sample, task.seed), reference_force_nm=cmd, limits=_CTX["limits"])
     table = res.demonstration(task.experiment).table()
     truth, measured = _rmse(res, task.experiment)
     info = {"rmse_true": truth, "rmse_measured": measured, "steps": len(res.log),
-            "cpu_s": time.process_time() - t0}
+            "cpu_s": time.process_time() - t0, **_stats_info(res)}
     return task, table, info
 
 
@@ -248,13 +289,14 @@ def _run_replay(task: ReplayTask, table_a: np.ndarray, table_b: np.ndarray | Non
     rate, cmd = _CTX["rate_hz"], _CTX["commands"][task.experiment]
     demo_a = _demo_from_table(table_a, task.experiment, task.demo_a[2])
     if table_b is None:
-        ctrl = Controller(_CTX["gains"], rate, ControlMode.MRS, demo_a=demo_a)
+        ctrl = Controller(_CTX["gains"], rate, ControlMode.MRS, demo_a=demo_a, limits=_CTX["limits"])
     else:
         demo_b = _demo_from_table(table_b, task.experiment, task.demo_b[2])
-        ctrl = Controller(_CTX["gains"], rate, ControlMode.ADAPTIVE, demo_a=demo_a, demo_b=demo_b)
+        ctrl = Controller(_CTX["gains"], rate, ControlMode.ADAPTIVE, demo_a=demo_a, demo_b=demo_b,
+                          limits=_CTX["limits"])
     ref = {"reference_position_rad" if task.experiment == "position" else "reference_force_nm": cmd}
-    res = run_direct(ctrl, _gripper(task.sample, task.seed), **ref)
-    truth, measured = _rmse(res, task.experiment)
+    res = run_direct(ctrl, _gripper(task.sample, task.seed), limits=_CTX["limits"], **ref)
+    truth, measured = _rmse(res, task.experiment, task.method)
     log = res.log
     info = {
         "rmse_true": truth,
@@ -263,14 +305,16 @@ def _run_replay(task: ReplayTask, table_a: np.ndarray, table_b: np.ndarray | Non
         "est_ok_fraction": float(np.mean(log["est_ok"])),
         "steps": len(log),
         "cpu_s": time.process_time() - t0,
+        **_stats_info(res),
     }
     return task, info, (log if task.keep_log else None)
 
 
-def _warm_up(gains: GainsConfig, plant_cfg: MotorFile, samples: dict[str, Sample], rate_hz: float) -> None:
+def _warm_up(gains: GainsConfig, plant_cfg: MotorFile, samples: dict[str, Sample], rate_hz: float,
+             limits: LimitsConfig) -> None:
     """Compile (or load from numba's disk cache) every compiled function once, in this process,
     so forked workers inherit them and never compile concurrently."""
-    _init_worker(gains, plant_cfg, samples, rate_hz, 64.0 / rate_hz)
+    _init_worker(gains, plant_cfg, samples, rate_hz, 64.0 / rate_hz, limits)
     name = next(iter(samples))
     d = _run_demo(DemoTask("position", 0, 1, name, 1))[1]
     f = _run_demo(DemoTask("force", 0, 1, name, 2))[1]
@@ -287,8 +331,8 @@ def run(config: ReproduceConfig | Plan, progress: ProgressFn | None = None) -> R
     cfg = p.config
     jobs = cfg.jobs or os.cpu_count() or 1
     wall0 = time.perf_counter()
-    _warm_up(p.gains, p.plant, p.samples, cfg.rate_hz)
-    init_args = (p.gains, p.plant, p.samples, cfg.rate_hz, cfg.duration_s)
+    _warm_up(p.gains, p.plant, p.samples, cfg.rate_hz, p.limits)
+    init_args = (p.gains, p.plant, p.samples, cfg.rate_hz, cfg.duration_s, p.limits)
     total, done = p.n_tasks, 0
 
     demo_tables: dict[tuple[str, int, int], np.ndarray] = {}
@@ -367,13 +411,15 @@ def _collect(p: Plan, jobs: int, wall_s: float, demo_info: dict, replay_out: lis
             rmse_measured=i["rmse_measured"], alpha_a_mean=i["alpha_a_mean"],
             est_ok_fraction=i["est_ok_fraction"],
             demo_a=demo_sample[t.demo_a], demo_b=demo_sample[t.demo_b] if t.demo_b else None,
+            **{f: i[f] for f in STAT_FIELDS},
         )
         for t, i in replay_out
     ]
     demos = [
         {"experiment": d.experiment, "repeat": d.repeat, "sample_number": d.sample_number, "sample": d.sample,
          "seed": d.seed, "rmse_true": demo_info[d.key]["rmse_true"],
-         "rmse_measured": demo_info[d.key]["rmse_measured"]}
+         "rmse_measured": demo_info[d.key]["rmse_measured"],
+         **{f: demo_info[d.key][f] for f in STAT_FIELDS if f != "min_force_command_nm"}}
         for d in p.demos
     ]
     steps = sum(i["steps"] for i in demo_info.values()) + sum(i["steps"] for _, i in replay_out)
@@ -385,6 +431,8 @@ def _collect(p: Plan, jobs: int, wall_s: float, demo_info: dict, replay_out: lis
             "repeats": cfg.repeats,
             "seed": cfg.seed,
             "samples_file": str(p.samples_path),
+            "safety_limits": p.limits.model_dump(),
+            "adaptation_method": p.gains.adaptation.method,
             "experiments": list(cfg.experiments),
             "patterns": [pt.number for pt in cfg.patterns],
             "pattern_samples": {

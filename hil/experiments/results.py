@@ -14,7 +14,7 @@ from hil.errors import UsageError
 from hil.experiments.stats import TEST_NAME, compare
 
 FORMAT = "hil-reproduce-results"
-FORMAT_VERSION = 1
+FORMAT_VERSION = 2
 BASES = ("truth", "measured")
 UNITS = {"position": "rad", "force": "Nm"}
 
@@ -46,6 +46,34 @@ class TrialRecord:
     est_ok_fraction: float
     demo_a: str
     demo_b: str | None
+    # failures (hil.experiments.trial.TrialStats): a failed trial tripped a safety limit
+    failed: bool = False
+    safety_trips: list[str] = field(default_factory=list)
+    trip_time_s: float | None = None
+    max_abs_tau_nm: float = 0.0
+    max_true_force_nm: float = 0.0
+    alpha_clamped_fraction: float = 0.0    # clamped, rate limited or held admissible
+    alpha_fallback_fraction: float = 0.0   # small-den fallback (paper) / prior-dominated (robust)
+    den_sign_changes: int = 0
+    max_alpha_step_per_ms: float = 0.0     # largest one-tick change of alpha_A, per millisecond
+    min_force_command_nm: float | None = None  # smallest blended force command (proposed only)
+
+
+STAT_FIELDS = ("failed", "safety_trips", "trip_time_s", "max_abs_tau_nm", "max_true_force_nm",
+               "alpha_clamped_fraction", "alpha_fallback_fraction", "den_sign_changes", "max_alpha_step_per_ms",
+               "min_force_command_nm")
+
+
+def success_of(trials: list[TrialRecord]) -> dict:
+    """Success rate (no safety trip) of a group of trials, and what tripped."""
+    n = len(trials)
+    failed = [t for t in trials if t.failed]
+    reasons: dict[str, int] = {}
+    for t in failed:
+        for r in t.safety_trips:
+            reasons[r] = reasons.get(r, 0) + 1
+    return {"n": n, "n_failed": len(failed), "success_rate": (n - len(failed)) / n if n else float("nan"),
+            "reasons": reasons}
 
 
 def _rmse_of(trials: list[TrialRecord], basis: str) -> list[float]:
@@ -69,6 +97,13 @@ def summarize(trials: list[TrialRecord], experiments, patterns) -> dict:
             mrs = _rmse_of([t for t in sel if t.method != "proposed"], basis)
             prop = _rmse_of([t for t in sel if t.method == "proposed"], basis)
             out[e][basis] = {"patterns": per, "all": compare(mrs, prop).to_dict() if mrs and prop else None}
+        succ = {}
+        for key, sel in [(str(pn), [t for t in trials if t.experiment == e and t.pattern == pn]) for pn in patterns] + [
+                ("all", [t for t in trials if t.experiment == e])]:
+            if sel:
+                succ[key] = {"mrs": success_of([t for t in sel if t.method != "proposed"]),
+                             "proposed": success_of([t for t in sel if t.method == "proposed"])}
+        out[e]["success"] = succ
     return out
 
 
@@ -125,8 +160,9 @@ class Results:
         if d.get("format") != FORMAT or d.get("version") != FORMAT_VERSION:
             raise UsageError(f"{source}: not a {FORMAT} v{FORMAT_VERSION} file")
         trials = [TrialRecord(**_nan_from_none(t, ("alpha_a_mean", "est_ok_fraction"))) for t in d["trials"]]
-        return cls(meta=d["meta"], trials=trials, demos=d["demonstrations"],
-                   summary=_nan_from_none(d["summary"]), timing=d["timing"])
+        summary = {e: {k: (v if k == "success" else _nan_from_none(v)) for k, v in s.items()}
+                   for e, s in d["summary"].items()}
+        return cls(meta=d["meta"], trials=trials, demos=d["demonstrations"], summary=summary, timing=d["timing"])
 
 
 def write_results(path: str | Path, main: Results, sweep: list[Results] | None = None) -> None:
