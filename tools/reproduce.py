@@ -15,6 +15,14 @@ Examples::
     hil reproduce --out out/pos --experiment position --repeats 5 --seed 7
     hil reproduce --out out/mine --samples my_samples.toml --trial 2:5:mrs-b
     hil reproduce --out out/quick --rate-hz 2000 --duration-s 2 --jobs 1
+    hil reproduce --out out/rand --random-samples 20 --sample-seed 1   # rows nobody tuned for
+
+With --random-samples N, N rows of six samples per experiment are drawn from
+--sample-seed (ranges in docs/reproduction.md), written to OUT/rows/row_NNN.toml
+(each repeatable with --samples) and run with all four patterns; the output is the
+distribution of the reductions over the rows (median, 10th percentile, worst), the
+worst pattern of each row and the success rates (results.json, summary.md,
+randomized.png).
 """
 
 from __future__ import annotations
@@ -61,6 +69,10 @@ def add_subparser(subparsers: Any) -> None:
                    help="trial to plot as a time series; SAMPLE is a number in the row or a name, METHOD "
                         "mrs-a, mrs-b or proposed (default: the first pattern's first sample C, proposed); "
                         "may be repeated")
+    p.add_argument("--random-samples", type=int, default=None, metavar="N",
+                   help="draw N random rows of samples per experiment instead of a samples file")
+    p.add_argument("--sample-seed", type=int, default=0, metavar="S",
+                   help="seed of the --random-samples draw (default 0)")
     p.add_argument("--no-figures", action="store_true", help="skip the PNG figures")
     p.set_defaults(func=run)
 
@@ -128,6 +140,8 @@ def run(args: argparse.Namespace) -> int:
 
     experiments = parse_experiments(args.experiment)
     patterns = parse_patterns(args.patterns)
+    if args.random_samples is not None:
+        return run_random(args, experiments, patterns)
     rates = parse_rates(args.rates) if args.rates else []
     if args.rate_hz not in rates and rates:
         rates = sorted({*rates, args.rate_hz})
@@ -175,6 +189,89 @@ def run(args: argparse.Namespace) -> int:
     return 0
 
 
+MAX_RANDOM_ROWS = 1000
+
+
+def run_random(args: argparse.Namespace, experiments, patterns) -> int:
+    import json
+
+    from rich.console import Console
+
+    from hil.experiments import reproduce as rp
+    from hil.experiments.randomized import draw_rows, run_randomized, summarize_rows
+    from hil.experiments.results import FORMAT_VERSION
+
+    if args.samples is not None:
+        raise UsageError("--random-samples draws its own rows: leave out --samples (rerun a drawn row with "
+                         "--samples OUT/rows/row_NNN.toml)")
+    if args.rates or args.trial:
+        raise UsageError("--random-samples runs at one rate without time-series figures: leave out --rates, --trial")
+    if not 1 <= args.random_samples <= MAX_RANDOM_ROWS:
+        raise UsageError(f"--random-samples {args.random_samples}: must be >= 1 and <= {MAX_RANDOM_ROWS}")
+    if args.sample_seed < 0:
+        raise UsageError(f"--sample-seed {args.sample_seed}: must be >= 0")
+    base = rp.ReproduceConfig(
+        experiments=experiments, patterns=patterns, gains_path=args.gains, motor_path=args.motor,
+        safety_path=args.safety, rate_hz=args.rate_hz, duration_s=args.duration_s, repeats=args.repeats,
+        seed=args.seed, jobs=args.jobs,
+    )
+    rp.plan(base)  # bad gains/motor/safety files or settings fail before anything is drawn or run
+    out_dir: Path = args.out
+    out_dir.mkdir(parents=True, exist_ok=True)
+    rows = draw_rows(args.random_samples, args.sample_seed)
+    err = Console(stderr=True)
+    with err.status(f"{len(rows)} randomized rows", spinner="dots") if err.is_terminal else _null():
+        results = run_randomized(base, rows, out_dir, args.sample_seed)
+    summary = {basis: summarize_rows(results, basis) for basis in ("truth", "measured")}
+    doc = {
+        "format": "hil-reproduce-randomized", "version": FORMAT_VERSION, "sample_seed": args.sample_seed,
+        "summary": summary,
+        "rows": [{"row": r.index, "samples_file": str(r.samples_file), "results": r.results.to_dict()}
+                 for r in results],
+    }
+    json_path = args.json or out_dir / "results.json"
+    json_path.write_text(json.dumps(_finite(doc), indent=1, allow_nan=False) + "\n")
+    (out_dir / "summary.md").write_text(_random_markdown(summary, args, len(results)))
+    if not args.no_figures:
+        from hil.experiments.figures import randomized_figure
+
+        randomized_figure(summary["truth"], out_dir / "randomized.png")
+    con = Console(highlight=False, width=140)
+    con.print(_random_markdown(summary, args, len(results)))
+    con.print(f"results {json_path}, drawn rows in {out_dir / 'rows'}")
+    return 0
+
+
+def _null():
+    import contextlib
+
+    return contextlib.nullcontext()
+
+
+def _finite(x):
+    import math
+
+    if isinstance(x, float) and not math.isfinite(x):
+        return None
+    if isinstance(x, dict):
+        return {k: _finite(v) for k, v in x.items()}
+    if isinstance(x, list):
+        return [_finite(v) for v in x]
+    return x
+
+
+def _random_markdown(summary: dict, args: argparse.Namespace, n_rows: int) -> str:
+    from hil.experiments.tables import markdown_table, randomized_row_detail, randomized_rows
+
+    lines = [f"# Randomized validation: {n_rows} rows per experiment, --sample-seed {args.sample_seed}, "
+             f"{args.rate_hz:g} Hz, {args.duration_s:g} s trials, noise seed {args.seed}", ""]
+    for basis in ("truth", "measured"):
+        lines += [f"## {'Ground truth' if basis == 'truth' else 'Measured'}", "",
+                  markdown_table(randomized_rows(summary[basis])), ""]
+    lines += ["## Rows (ground truth)", "", markdown_table(randomized_row_detail(summary["truth"])), ""]
+    return "\n".join(lines)
+
+
 def _trial_name(key: tuple) -> str:
     e, pn, sn, m = key
     return f"trial_{e}_p{pn}_s{sn}_{m}"
@@ -216,7 +313,7 @@ def _print(main, sweep, json_path: Path, out_dir: Path) -> None:
     from rich.console import Console
 
     from hil.experiments.stats import TEST_NAME
-    from hil.experiments.tables import comparison_rows, pattern_rows, rate_rows, rich_table
+    from hil.experiments.tables import alpha_rows, comparison_rows, failure_rows, pattern_rows, rate_rows, rich_table
 
     con = Console(highlight=False)
     if not con.is_terminal:
@@ -229,12 +326,18 @@ def _print(main, sweep, json_path: Path, out_dir: Path) -> None:
     con.print(rich_table("Paper vs ours: mean RMSE over all patterns", comparison_rows(main)))
     if sweep:
         con.print(rich_table("Loop rate", rate_rows(sweep)))
+    con.print(rich_table("Proposed trials: alpha and limits", alpha_rows(main)))
+    fr = failure_rows(main)
+    if fr[1]:
+        con.print(rich_table(f"Failed trials (safety trips): {len(fr[1])}", fr))
     for e in m["experiments"]:
         a = main.overall(e, "truth")
         worst = max(c["p"] for c in main.summary[e]["truth"]["patterns"].values())
-        ok = a["reduction"] >= 0.75 and worst < 0.05
-        con.print(f"{e}: reduction {100 * a['reduction']:.1f}% on ground truth, worst pattern p = {worst:.2g}: "
-                  f"{'meets' if ok else 'MISSES'} the target (>= 75%, p < 0.05 in every pattern)")
+        sp = main.summary[e]["success"]["all"]["proposed"]
+        ok = a["reduction"] >= 0.75 and worst < 0.05 and sp["n_failed"] == 0
+        con.print(f"{e}: reduction {100 * a['reduction']:.1f}% on ground truth, worst pattern p = {worst:.2g}, "
+                  f"proposed success {sp['n'] - sp['n_failed']}/{sp['n']}: "
+                  f"{'meets' if ok else 'MISSES'} the target (>= 75%, p < 0.05 in every pattern, no proposed trip)")
     con.print(f"{len(main.trials)} replays + {len(main.demos)} demonstrations in {t['wall_s']:.2f} s on "
               f"{t['jobs']} jobs ({t['ns_per_step']:.0f} ns per closed-loop step); results {json_path}, "
               f"figures and summary.md in {out_dir}")

@@ -5,7 +5,12 @@ no display needed):
   all patterns, mean RMSE of MRS and of the proposed method, with the standard
   deviation as error bar, every trial as a dot, and the t-test's stars;
 - :func:`rate_figure`: the overall reduction and mean RMSEs against the loop rate;
-- :func:`trial_figure`: one trial's time series (command, response, alpha, estimate).
+- :func:`trial_figure`: one trial's time series (command, response, alpha, estimate);
+- :func:`randomized_figure`: the randomized validation, one dot per row: overall and
+  worst-pattern reduction, and the success rates.
+
+Failed trials (safety trips) are drawn as red crosses and every panel names its
+success rate.
 """
 
 from __future__ import annotations
@@ -37,8 +42,13 @@ def pattern_figure(res: Results, experiment: str, path: str | Path, basis: str =
     axes = np.atleast_1d(axes)
     rng = np.random.default_rng(0)  # dot jitter only
     ymax = 0.0
+    succ = res.summary[experiment].get("success", {})
     for ax, (title, pn, c) in zip(axes, panels, strict=True):
         sel = [t for t in res.trials if t.experiment == experiment and (pn is None or t.pattern == pn)]
+        g = succ.get("all" if pn is None else str(pn))
+        if g:
+            title += (f"\nsuccess MRS {g['mrs']['n'] - g['mrs']['n_failed']}/{g['mrs']['n']}, "
+                      f"prop. {g['proposed']['n'] - g['proposed']['n_failed']}/{g['proposed']['n']}")
         vals = {
             "mrs": [t.rmse_true if basis == "truth" else t.rmse_measured for t in sel if t.method != "proposed"],
             "proposed": [t.rmse_true if basis == "truth" else t.rmse_measured for t in sel if t.method == "proposed"],
@@ -47,12 +57,20 @@ def pattern_figure(res: Results, experiment: str, path: str | Path, basis: str =
         sds = [np.nan_to_num(c["std_mrs"]), np.nan_to_num(c["std_proposed"])]
         ax.bar([0, 1], means, yerr=sds, capsize=4, width=0.6,
                color=[_COLORS["mrs"], _COLORS["proposed"]], edgecolor="black", linewidth=0.6)
+        failed = {
+            "mrs": [t.failed for t in sel if t.method != "proposed"],
+            "proposed": [t.failed for t in sel if t.method == "proposed"],
+        }
         for x, key in ((0, "mrs"), (1, "proposed")):
             v = np.asarray(vals[key])
-            ax.scatter(x + rng.uniform(-0.15, 0.15, len(v)), v, s=8, color="black", zorder=3)
+            f = np.asarray(failed[key], dtype=bool)
+            jit = x + rng.uniform(-0.15, 0.15, len(v))
+            ax.scatter(jit[~f], v[~f], s=8, color="black", zorder=3)
+            if f.any():
+                ax.scatter(jit[f], v[f], s=24, marker="x", color="#d62728", zorder=4, label="tripped")
             ymax = max(ymax, float(v.max(initial=0.0)), means[x] + sds[x])
         ax.set_xticks([0, 1], ["MRS", "Proposed"])
-        ax.set_title(title, fontsize=10)
+        ax.set_title(title, fontsize=8)
     for ax in axes:
         ax.set_ylim(0, ymax * 1.25)
     for ax, (_, _, c) in zip(axes, panels, strict=True):
@@ -127,6 +145,10 @@ def trial_figure(log: np.ndarray, path: str | Path, *, experiment: str, title: s
         a2.plot(t, reference, color="black", lw=1.2, label="original command")
     a2.set_ylabel("force [Nm]")
     a3.plot(t, log["alpha_a"], color="#2ca02c", lw=0.8)
+    clamped = log["alpha_state"] >= 3
+    if clamped.any():
+        a3.plot(t[clamped], log["alpha_a"][clamped], ".", ms=1, color="#d62728", label="clamped / rate limited")
+        a3.legend(fontsize=7, loc="upper left")
     a3.set_ylabel("alpha_A")
     a4.plot(t, log["true_stiffness_nm_per_rad"], color="black", lw=1.0, label="true tangent stiffness")
     ok = log["est_ok"] > 0.5
@@ -138,6 +160,35 @@ def trial_figure(log: np.ndarray, path: str | Path, *, experiment: str, title: s
     for ax in (a1, a2, a4):
         ax.legend(fontsize=7, loc="upper left")
     fig.suptitle(title, fontsize=10)
+    out = Path(path)
+    fig.savefig(out)
+    return out
+
+
+def randomized_figure(summary: dict, path: str | Path) -> Path:
+    """One dot per randomized row: overall and worst-pattern reduction (truth), per experiment."""
+    exps = list(summary)
+    fig = Figure(figsize=(4.2 * len(exps), 3.6), dpi=DPI, layout="constrained")
+    axes = np.atleast_1d(fig.subplots(1, len(exps), sharey=True))
+    rng = np.random.default_rng(0)
+    for ax, e in zip(axes, exps, strict=True):
+        s = summary[e]
+        rows = s["per_row"]
+        for x, key in ((0, "reduction"), (1, "worst_pattern_reduction")):
+            v = 100 * np.asarray([r[key] for r in rows])
+            bad = np.asarray([r["failed_proposed"] > 0 for r in rows], dtype=bool)
+            jit = x + rng.uniform(-0.15, 0.15, len(v))
+            ax.scatter(jit[~bad], v[~bad], s=12, color="#1f77b4")
+            if bad.any():
+                ax.scatter(jit[bad], v[bad], s=30, marker="x", color="#d62728", label="a proposed trial tripped")
+            ax.hlines(np.median(v), x - 0.3, x + 0.3, color="black", lw=1.5)
+            ax.hlines(np.percentile(v, 10), x - 0.3, x + 0.3, color="black", lw=1, ls="--")
+        ax.axhline(0, color="#8c8c8c", lw=0.8)
+        ax.set_xticks([0, 1], ["all patterns", "worst pattern"])
+        ax.set_title(f"{e}: {s['rows']} rows; success MRS {100 * s['success_mrs']:.0f}%, "
+                     f"proposed {100 * s['success_proposed']:.0f}%", fontsize=9)
+    axes[0].set_ylabel("RMSE reduction vs MRS, ground truth [%]")
+    fig.suptitle("Randomized rows (solid: median, dashed: 10th percentile)", fontsize=9)
     out = Path(path)
     fig.savefig(out)
     return out

@@ -34,21 +34,65 @@ def comparison_rows(res: Results) -> Rows:
     return head, rows
 
 
+def _success(g: dict | None) -> str:
+    if not g:
+        return "n/a"
+    return f"{g['n'] - g['n_failed']}/{g['n']}"
+
+
 def pattern_rows(res: Results, basis: str = "truth") -> Rows:
     head = ["experiment", "pattern", "n MRS/prop.", "MRS mean ± sd", "proposed mean ± sd", "unit", "change", "t",
-            "p", ""]
+            "p", "", "success MRS", "success prop."]
     rows = []
     for e in res.meta["experiments"]:
         u = UNITS[e]
         s = res.summary[e][basis]
+        succ = res.summary[e].get("success", {})
         items = [(k, v) for k, v in s["patterns"].items()] + [("all", s["all"])]
         for k, c in items:
+            g = succ.get(k, {})
             rows.append([
                 e, k, f"{c['n_mrs']}/{c['n_proposed']}",
                 f"{c['mean_mrs']:.4f} ± {c['std_mrs']:.4f}",
                 f"{c['mean_proposed']:.4f} ± {c['std_proposed']:.4f}", u,
                 _pct(c["reduction"]), f"{c['t']:.2f}" if c["t"] == c["t"] else "n/a", _p(c["p"]), c["stars"],
+                _success(g.get("mrs")), _success(g.get("proposed")),
             ])
+    return head, rows
+
+
+def failure_rows(res: Results) -> Rows:
+    """Every failed trial (safety trip), and the proposed trials' worst failure figures per experiment."""
+    head = ["experiment", "pattern", "sample", "method", "trip", "at", "max |tau|", "max true force"]
+    rows = []
+    for t in res.trials:
+        if t.failed:
+            rows.append([t.experiment, str(t.pattern), f"{t.sample_number} ({t.sample})", t.method,
+                         ", ".join(t.safety_trips), f"{t.trip_time_s:.3f} s", f"{t.max_abs_tau_nm:.2f} Nm",
+                         f"{t.max_true_force_nm:.2f} Nm"])
+    return head, rows
+
+
+def alpha_rows(res: Results) -> Rows:
+    """Per experiment, the proposed trials' alpha figures: worst clamp/fallback fraction, den sign changes,
+    largest alpha step, smallest blended force command, largest torque and true force."""
+    head = ["experiment", "method", "max clamped", "max fallback", "trials with den sign changes",
+            "max |d alpha_A| per ms", "min force command", "max |tau|", "max true force"]
+    rows = []
+    for e in res.meta["experiments"]:
+        pr = [t for t in res.trials if t.experiment == e and t.method == "proposed"]
+        if not pr:
+            continue
+        fmin = [t.min_force_command_nm for t in pr if t.min_force_command_nm is not None]
+        rows.append([
+            e, res.meta.get("adaptation_method", "?"),
+            f"{100 * max(t.alpha_clamped_fraction for t in pr):.1f}%",
+            f"{100 * max(t.alpha_fallback_fraction for t in pr):.1f}%",
+            f"{sum(t.den_sign_changes > 0 for t in pr)}/{len(pr)}",
+            f"{max(t.max_alpha_step_per_ms for t in pr):.3g}",
+            f"{min(fmin):.4f} Nm" if fmin else "n/a",
+            f"{max(t.max_abs_tau_nm for t in pr):.2f} Nm", f"{max(t.max_true_force_nm for t in pr):.2f} Nm",
+        ])
     return head, rows
 
 
@@ -64,6 +108,34 @@ def rate_rows(sweep: list[Results]) -> Rows:
             worst = max(c["p"] for c in r.summary[e]["truth"]["patterns"].values())
             rows.append([f"{r.rate_hz / 1000:g} kHz", e, f"{t['mean_mrs']:.4f} {u}", f"{t['mean_proposed']:.4f} {u}",
                          _pct(t["reduction"]), _pct(m["reduction"]), _p(worst)])
+    return head, rows
+
+
+def randomized_rows(summary: dict) -> Rows:
+    """The randomized validation per experiment (hil.experiments.randomized.summarize_rows)."""
+    head = ["experiment", "rows", "reduction median", "10th percentile", "worst row", "worst pattern (median row)",
+            "worst pattern (worst row)", "patterns worse than MRS", "success MRS", "success proposed"]
+    rows = []
+    for e, s in summary.items():
+        rows.append([e, str(s["rows"]), _pct(s["reduction_median"]), _pct(s["reduction_p10"]),
+                     _pct(s["reduction_worst"]), _pct(s["worst_pattern_reduction_median"]),
+                     _pct(s["worst_pattern_reduction_worst"]), str(s["patterns_worse_than_mrs"]),
+                     f"{100 * s['success_mrs']:.1f}% ({s['failed_mrs']} failed)",
+                     f"{100 * s['success_proposed']:.1f}% ({s['failed_proposed']} failed)"])
+    return head, rows
+
+
+def randomized_row_detail(summary: dict) -> Rows:
+    """One line per randomized row and experiment."""
+    head = ["experiment", "row", "reduction", "worst pattern", "its reduction", "failed MRS", "failed proposed",
+            "largest pattern p"]
+    rows = []
+    for e, s in summary.items():
+        for r in s["per_row"]:
+            ps = [p for p in r["pattern_p"].values() if p == p]
+            rows.append([e, str(r["row"]), f"{-100 * r['reduction']:+.0f}%", str(r["worst_pattern"]),
+                         f"{-100 * r['worst_pattern_reduction']:+.0f}%", str(r["failed_mrs"]),
+                         str(r["failed_proposed"]), f"{max(ps):.2g}" if ps else "n/a"])
     return head, rows
 
 
@@ -103,6 +175,13 @@ def markdown_summary(res: Results, sweep: list[Results] | None = None) -> str:
     for basis in ("truth", "measured"):
         parts += ["", f"## Per pattern ({'ground truth' if basis == 'truth' else 'measured'})", "",
                   markdown_table(pattern_rows(res, basis))]
+    parts += ["", "## Proposed trials: alpha and limits", "", markdown_table(alpha_rows(res))]
+    fr = failure_rows(res)
+    parts += ["", f"## Failed trials (safety trips): {len(fr[1])}", ""]
+    if fr[1]:
+        parts += [markdown_table(fr), "",
+                  "A failed MRS trial counts the RMSE of its ticks before the trip; a failed proposed trial at "
+                  "least the RMS of the reference (docs/reproduction.md)."]
     if sweep:
         parts += ["", "## Loop rate", "", markdown_table(rate_rows(sweep))]
     if m.get("notes"):
