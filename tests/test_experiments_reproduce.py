@@ -132,7 +132,7 @@ def test_json_round_trip(quick, tmp_path):
     assert main.trials == quick.trials and len(sweep) == 1
     assert main.summary == quick.summary and main.meta == quick.meta
     path.write_text('{"format": "other"}')
-    with pytest.raises(UsageError, match="not a hil-reproduce-results v1 file"):
+    with pytest.raises(UsageError, match="not a hil-reproduce-results v2 file"):
         read_results(path)
 
 

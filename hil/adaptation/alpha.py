@@ -17,16 +17,17 @@ to the other in one tick (docs/control.md).
 ``robust`` (:func:`alpha_step_robust`, the default), of our design:
 
 1. an exponentially weighted least-squares fit of ``den alpha = num`` over the
-   last ``window_s`` with a prior at the previous alpha_A::
+   last ``window_s`` with a prior alpha_A = ``prior_alpha`` (1, the paper's own
+   fallback: MRS with A)::
 
-       alpha_ls = (S_dn + lam2 alpha_prev) / (S_dd + lam2),
+       alpha_ls = (S_dn + lam2 prior_alpha) / (S_dd + lam2),
        S_dd = <den^2>, S_dn = <den num>,  lam2 = (den_rel_min * F)^2,
        F = max(|f_A|, |f_B|, force_floor_nm)
 
    S_dd is a sum of squares, so it never changes sign; where den is small
-   against the forces (|den| << den_rel_min F) the prior holds alpha_A where it
-   was instead of jumping, and where |den| >> den_rel_min F it is the paper's
-   num / den (averaged over a window much shorter than the motion);
+   against the forces (|den| << den_rel_min F) alpha_A goes smoothly to the
+   prior instead of jumping to a clamp, and where |den| >> den_rel_min F it is
+   the paper's num / den (averaged over a window much shorter than the motion);
 2. a rate limit: alpha_A moves by at most ``max_rate_per_ms`` per millisecond
    (from 1 at the end of the warm-up too);
 3. admissibility: alpha_A is kept inside the interval where the blended position
@@ -84,6 +85,7 @@ ALPHA_DTYPE = np.dtype(
         ("s_dd", "f8"),
         ("s_dn", "f8"),
         ("lam2", "f8"),
+        ("prior_alpha", "f8"),
         ("started", "i8"),
     ]
 )
@@ -100,6 +102,7 @@ def make_alpha(
     force_floor_nm: float = 0.02,
     window_s: float = 0.002,
     max_rate_per_ms: float = 0.2,
+    prior_alpha: float = 1.0,
     position_min_rad: float = -math.inf,
     position_max_rad: float = math.inf,
 ) -> np.ndarray:
@@ -117,6 +120,7 @@ def make_alpha(
     r["force_floor_nm"] = force_floor_nm
     r["ew_beta"] = 1.0 - math.exp(-period_s / window_s)
     r["max_step"] = max_rate_per_ms * period_s * 1e3
+    r["prior_alpha"] = prior_alpha
     r["position_min_rad"] = position_min_rad
     r["position_max_rad"] = position_max_rad
     return rec
@@ -190,7 +194,7 @@ def alpha_step_robust(al, have_estimate, m, d, k, h, xa, va, aa, fa, xb, vb, ab,
         r.s_dd += b * (den * den - r.s_dd)
         r.s_dn += b * (den * num - r.s_dn)
     r.lam2 = lam2
-    target = (r.s_dn + lam2 * prev) / (r.s_dd + lam2)
+    target = (r.s_dn + lam2 * r.prior_alpha) / (r.s_dd + lam2)
     state = FALLBACK_NONE
     if r.s_dd < lam2:
         state = FALLBACK_SMALL_DEN

@@ -63,6 +63,7 @@ class AdaptationConfig(StrictModel):
     force_floor_nm: float = Field(0.02, gt=0, le=100)
     window_s: float = Field(0.002, gt=0, le=1)          # least-squares window (exponential)
     max_rate_per_ms: float = Field(0.2, gt=0, le=1000)  # |delta alpha_A| per millisecond
+    prior_alpha: float = Field(1.0, ge=-1000, le=1000)  # where alpha_A goes when den says nothing
     # Safety clamp on alpha_A (not in the paper): extrapolation beyond it is refused.
     alpha_min: float = Field(-10.0, ge=-1000, le=0)
     alpha_max: float = Field(11.0, ge=1, le=1000)

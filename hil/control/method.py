@@ -228,7 +228,7 @@ class Controller:
         self.alpha = make_alpha(
             ad.den_min, ad.alpha_min, ad.alpha_max, method=ad.method, period_s=period_s,
             den_rel_min=ad.den_rel_min, force_floor_nm=ad.force_floor_nm, window_s=ad.window_s,
-            max_rate_per_ms=ad.max_rate_per_ms, position_min_rad=lim.position_min_rad,
+            max_rate_per_ms=ad.max_rate_per_ms, prior_alpha=ad.prior_alpha, position_min_rad=lim.position_min_rad,
             position_max_rad=lim.position_max_rad,
         )
         self.out = np.zeros(1, OUT_DTYPE)

@@ -1,0 +1,118 @@
+"""The robust alpha (hil.adaptation.alpha.alpha_step_robust) against the paper's rule
+(alpha_step, kept as adaptation.method = "paper"): continuity across a den sign change,
+agreement where den is well conditioned, the safety position range, and in closed loop a
+bounded alpha step and a blended force command that never pulls."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from hil.adaptation.alpha import (
+    FALLBACK_ADMISSIBLE,
+    FALLBACK_CLAMPED,
+    FALLBACK_NONE,
+    FALLBACK_RATE_LIMITED,
+    AlphaBlender,
+)
+from hil.control.commands import paper_force_command
+from hil.control.config import load_gains
+from hil.control.method import Controller, ControlMode
+from hil.experiments.randomized import draw_rows
+from hil.experiments.trial import run_direct
+from hil.sim.plant import SimulatedGripper, load_plant_config
+
+RATE = 10_000.0
+ROBUST = dict(method="robust", period_s=1 / RATE, den_rel_min=0.05, force_floor_nm=0.02, window_s=0.002,
+              max_rate_per_ms=0.2, position_min_rad=-0.35, position_max_rad=1.75)
+
+
+def _den_crossing(blender: AlphaBlender) -> np.ndarray:
+    """den = f_A - f_B steps from +0.0015 to -0.0015 N m (never inside +-0.001), num = 0.02 N m:
+    the paper's alpha_A = num / den goes from +13 to -13, i.e. from one clamp to the other."""
+    out = []
+    for i in range(400):
+        fa = 0.1015 if i < 100 else 0.0985
+        # x_A = x_B = 0 (k does not enter den); num = H - f_B = 0.02
+        out.append(blender.step(True, 0.0, 0.0, 5.0, 0.12, 0.0, 0.0, 0.0, fa, 0.0, 0.0, 0.0, 0.1))
+    return np.asarray(out)
+
+
+def test_paper_rule_jumps_clamp_to_clamp_where_robust_moves_a_bounded_step():
+    paper = _den_crossing(AlphaBlender(0.001, -10.0, 11.0))
+    assert paper[99] == 11.0 and paper[100] == -10.0      # the runaway of the issue, in one tick
+    robust = _den_crossing(AlphaBlender(0.001, -10.0, 11.0, **ROBUST))
+    steps = np.abs(np.diff(np.concatenate([[1.0], robust])))
+    assert steps.max() <= 0.02 + 1e-12                   # 0.2 per ms at 10 kHz
+    # |den| = 0.0015 against a prior weight lam2 = (0.05 * 0.1015 N m)^2 (after: 0.1 N m):
+    # alpha_A = (S_dn + lam2) / (S_dd + lam2) = 1.99 before the crossing and -0.18 after it,
+    # reached through the window and the rate limit
+    assert robust[99] == pytest.approx((0.0015 * 0.02 + 0.0050750**2) / (0.0015**2 + 0.0050750**2), abs=1e-3)
+    assert robust[-1] == pytest.approx((-0.0015 * 0.02 + 0.005**2) / (0.0015**2 + 0.005**2), abs=1e-3)
+    assert np.all(np.abs(robust) < 2.0)
+
+
+def test_robust_equals_the_paper_where_den_is_well_conditioned():
+    # x_A = x_B = 0.1, k_C between k_A = 2 and k_B = 6: paper alpha = (k_C x - f_B) / (f_A - f_B)
+    paper = AlphaBlender(0.001, -10.0, 11.0)
+    robust = AlphaBlender(0.001, -10.0, 11.0, **ROBUST)
+    args = (True, 0.0, 0.0, 3.0, 0.0, 0.1, 0.0, 0.0, 0.2, 0.1, 0.0, 0.0, 0.6)
+    a_paper = paper.step(*args)
+    assert a_paper == pytest.approx(0.75)
+    for _ in range(1000):  # 0.1 s: the rate limit (0.02 a tick) lets it get from 1 to 0.75
+        a = robust.step(*args)
+    # the prior's weight lam2 = (0.05 * 0.6 N m)^2 against den^2 = 0.16 N^2 m^2: a 0.56% pull to 1
+    den2, lam2 = 0.4**2, (0.05 * 0.6) ** 2
+    assert a == pytest.approx((den2 * a_paper + lam2) / (den2 + lam2), abs=1e-12)
+    assert abs(a - a_paper) < 0.002
+    assert robust.fallback == FALLBACK_NONE
+
+
+def test_robust_keeps_the_blended_position_in_the_safety_range():
+    # x_A = 1.6, x_B = 1.0; k_C makes the paper ask alpha_A = 3 (x_C = 2.8 rad, beyond 1.75)
+    robust = AlphaBlender(0.001, -10.0, 11.0, **ROBUST)
+    xa, xb, fa, fb = 1.6, 1.0, 1.0, 2.0
+    k = 3.0
+    h = fb - k * xb + 3.0 * (fa - fb + k * (xb - xa))  # num = 3 den
+    states = set()
+    for _ in range(2000):
+        a = robust.step(True, 0.0, 0.0, k, h, xa, 0.0, 0.0, fa, xb, 0.0, 0.0, fb)
+        states.add(robust.fallback)
+        assert -0.35 <= xb + a * (xa - xb) <= 1.75 + 1e-12
+    assert xb + a * (xa - xb) == pytest.approx(1.75)
+    assert robust.fallback == FALLBACK_ADMISSIBLE and FALLBACK_RATE_LIMITED in states
+    assert FALLBACK_CLAMPED not in states
+
+
+@pytest.mark.timeout(300)
+def test_closed_loop_alpha_step_is_bounded_and_force_command_never_pulls():
+    """Force experiment on a drawn row with close, damped, hardening samples (the issue's
+    runaway case): the paper's rule changes den sign and jumps; the robust one moves alpha_A
+    by at most 0.2 per ms and its blended force command is never negative."""
+    rate, dur = 10_000.0, 3.0
+    row = draw_rows(4, 11)[2]
+    names = sorted((n for n in row if n.startswith("f")), key=lambda n: row[n].force_number)
+    plant = load_plant_config()
+    cmd = paper_force_command(rate, dur)
+    base = load_gains()
+    a, b, c = row[names[4]], row[names[5]], row[names[0]]   # pattern 4 on sample 1: extrapolation
+
+    def demo(s, seed):
+        ctrl = Controller(base, rate, ControlMode.FORCE, force_cmd_nm=cmd)
+        return run_direct(ctrl, SimulatedGripper(plant, s, 1 / rate, seed=seed)).demonstration("force")
+
+    da, db = demo(a, 1), demo(b, 2)
+    for method in ("robust", "paper"):
+        g = base.model_copy(update={"adaptation": base.adaptation.model_copy(update={"method": method})})
+        r = run_direct(Controller(g, rate, ControlMode.ADAPTIVE, demo_a=da, demo_b=db),
+                       SimulatedGripper(plant, c, 1 / rate, seed=3), reference_force_nm=cmd)
+        st = r.stats
+        if method == "robust":
+            assert not st.failed
+            assert st.max_alpha_step <= 0.02 + 1e-12            # 0.2 per ms at 10 kHz
+            assert st.min_force_command_nm >= 0.0
+            assert np.all(r.log["f_cmd_nm"] >= 0.0)
+        else:
+            # measured on this row: the paper's alpha_A jumps by more than 1 in a tick
+            assert st.max_alpha_step > 1.0
+            assert st.den_sign_changes >= 1
