@@ -298,7 +298,10 @@ def _run_replay(task: ReplayTask, table_a: np.ndarray, table_b: np.ndarray | Non
     res = run_direct(ctrl, _gripper(task.sample, task.seed), limits=_CTX["limits"], **ref)
     truth, measured = _rmse(res, task.experiment, task.method)
     log = res.log
+    k_err, d_err = _estimate_errors(log, rate, _CTX["samples"][task.sample].damping_nms_per_rad)
     info = {
+        "k_error_at_0_2s": k_err,
+        "d_error_at_0_2s": d_err,
         "rmse_true": truth,
         "rmse_measured": measured,
         "alpha_a_mean": float(np.mean(log["alpha_a"])),
@@ -308,6 +311,20 @@ def _run_replay(task: ReplayTask, table_a: np.ndarray, table_b: np.ndarray | Non
         **_stats_info(res),
     }
     return task, info, (log if task.keep_log else None)
+
+
+ESTIMATE_CHECK_S = 0.2  # "0.2 s after contact": the finger starts at the contact point
+
+
+def _estimate_errors(log: np.ndarray, rate_hz: float, damping_nms_per_rad: float) -> tuple[float | None, float | None]:
+    """Relative errors of the estimated K (against the true tangent) and D, 0.2 s after contact."""
+    i = int(round(ESTIMATE_CHECK_S * rate_hz))
+    if i >= len(log) or log["est_ok"][i] < 0.5:
+        return None, None
+    kt = float(log["true_stiffness_nm_per_rad"][i])
+    k_err = float(log["est_k"][i]) / kt - 1.0 if kt > 0 else None
+    d_err = float(log["est_d"][i]) / damping_nms_per_rad - 1.0 if damping_nms_per_rad > 0 else None
+    return k_err, d_err
 
 
 def _warm_up(gains: GainsConfig, plant_cfg: MotorFile, samples: dict[str, Sample], rate_hz: float,
@@ -419,7 +436,8 @@ def _collect(p: Plan, jobs: int, wall_s: float, demo_info: dict, replay_out: lis
         {"experiment": d.experiment, "repeat": d.repeat, "sample_number": d.sample_number, "sample": d.sample,
          "seed": d.seed, "rmse_true": demo_info[d.key]["rmse_true"],
          "rmse_measured": demo_info[d.key]["rmse_measured"],
-         **{f: demo_info[d.key][f] for f in STAT_FIELDS if f != "min_force_command_nm"}}
+         **{f: demo_info[d.key][f] for f in STAT_FIELDS if f in demo_info[d.key]
+            and f != "min_force_command_nm"}}
         for d in p.demos
     ]
     steps = sum(i["steps"] for i in demo_info.values()) + sum(i["steps"] for _, i in replay_out)

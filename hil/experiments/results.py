@@ -57,11 +57,13 @@ class TrialRecord:
     den_sign_changes: int = 0
     max_alpha_step_per_ms: float = 0.0     # largest one-tick change of alpha_A, per millisecond
     min_force_command_nm: float | None = None  # smallest blended force command (proposed only)
+    k_error_at_0_2s: float | None = None   # estimated K / true tangent - 1, 0.2 s after contact
+    d_error_at_0_2s: float | None = None   # estimated D / true damping - 1, 0.2 s after contact
 
 
 STAT_FIELDS = ("failed", "safety_trips", "trip_time_s", "max_abs_tau_nm", "max_true_force_nm",
                "alpha_clamped_fraction", "alpha_fallback_fraction", "den_sign_changes", "max_alpha_step_per_ms",
-               "min_force_command_nm")
+               "min_force_command_nm", "k_error_at_0_2s", "d_error_at_0_2s")
 
 
 def success_of(trials: list[TrialRecord]) -> dict:
