@@ -205,13 +205,15 @@ def test_kept_log_is_the_trial(quick):
 @pytest.mark.slow
 @pytest.mark.timeout(300)
 def test_full_reproduction_meets_the_must_show_numbers():
-    """10 s at 10 kHz, both experiments, default gains and Table 2: >= 75% reduction on ground
-    truth in both experiments and p < 0.05 in every pattern (the paper: 74% and 70%)."""
+    """10 s at 10 kHz, both experiments, default gains (robust alpha) and Table 2: >= 90%
+    reduction on ground truth in both experiments (measured: 96% and 91%), p < 0.05 in every
+    pattern and no proposed trial tripping a safety limit (the paper: 74% and 70%, 100% success)."""
     r = rp.run(rp.ReproduceConfig(jobs=os.cpu_count() or 1))
     assert len(r.trials) == 96
     for e in ("position", "force"):
         a = r.overall(e, "truth")
-        assert a["reduction"] >= 0.75, (e, a)
+        assert a["reduction"] >= 0.90, (e, a)
         assert a["p"] < 0.05
+        assert r.summary[e]["success"]["all"]["proposed"]["n_failed"] == 0
         for k, c in r.summary[e]["truth"]["patterns"].items():
             assert c["p"] < 0.05 and c["mean_proposed"] < c["mean_mrs"], (e, k, c)

@@ -1,0 +1,114 @@
+"""Why damping leaks into K (docs/excitation.md): the estimator's K and D errors 0.2 s after
+contact on randomized samples, with and without encoder quantization, at several excitation
+scales, and with the sample's damping set to zero.
+
+Each case is an MRS replay (excitation on, as in every replay) of a demonstration recorded on
+Table 2's sponges, run for 1 s; the compiled loop below is the harness's (controller_tick, then
+plant_step) except that it can feed the controller the true finger angle instead of the encoder's
+quantized one, which is the point of the study.
+
+Run: .venv/bin/python -m hil.experiments.estimator_study [--rows 3 --sample-seed 7]
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+from pathlib import Path
+
+import numpy as np
+from numba import njit
+
+from hil.control.commands import paper_force_command, paper_position_command
+from hil.control.config import GainsConfig, load_gains
+from hil.control.method import Controller, ControlMode, controller_tick
+from hil.experiments.randomized import draw_rows
+from hil.experiments.trial import run_direct
+from hil.sim.plant import SimulatedGripper, load_plant_config, plant_measured_position, plant_step
+from hil.sim.samples import Sample, load_samples
+
+CASES = ((0.001, True), (0.001, False), (0.01, True), (0.03, True))   # (excitation scale, quantized encoder)
+CHECK_S = 0.2
+
+
+@njit(cache=True)
+def _loop(n, plant, quantized, k_est, k_true, d_est, c, table, vel, acc, err, fb_x, fb_f, dob, rfob, exc,
+          exc_ring, omega, est, est_ring, est_normal, est_rhs, est_work, al, out):
+    for k in range(n):
+        x = plant_measured_position(plant) if quantized else plant[0].position_rad
+        k_true[k] = plant[0].tangent_nm_per_rad
+        tau = controller_tick(c, table, vel, acc, err, fb_x, fb_f, dob, rfob, exc, exc_ring, omega,
+                              est, est_ring, est_normal, est_rhs, est_work, al, out, x)
+        k_est[k] = est[0].k
+        d_est[k] = est[0].d
+        plant_step(plant, tau)
+
+
+def _scaled(g: GainsConfig, scale: float) -> GainsConfig:
+    return g.model_copy(update={"excitation": g.excitation.model_copy(update={"scale": scale})})
+
+
+def errors(sample: Sample, experiment: str, scale: float, quantized: bool, rate_hz: float = 10_000.0) -> tuple:
+    g = _scaled(load_gains(), scale)
+    plant = load_plant_config()
+    demo_sample = load_samples()["sponges"]
+    if experiment == "position":
+        cmd = paper_position_command(rate_hz, 10.0)
+        ctrl = Controller(g, rate_hz, ControlMode.POSITION, position_cmd_rad=cmd)
+    else:
+        cmd = paper_force_command(rate_hz, 10.0)
+        ctrl = Controller(g, rate_hz, ControlMode.FORCE, force_cmd_nm=cmd)
+    demo = run_direct(ctrl, SimulatedGripper(plant, demo_sample, 1 / rate_hz, seed=1)).demonstration(experiment)
+    replay = Controller(g, rate_hz, ControlMode.MRS, demo_a=demo)
+    n = int(round(1.0 * rate_hz))
+    k_est, k_true, d_est = np.zeros(n), np.zeros(n), np.zeros(n)
+    grip = SimulatedGripper(plant, sample, 1 / rate_hz, seed=3)
+    _loop(n, grip.rec, quantized, k_est, k_true, d_est, *replay.args)
+    i = int(round(CHECK_S * rate_hz))
+    d = sample.damping_nms_per_rad
+    return float(k_est[i] / k_true[i] - 1.0), (float(d_est[i] / d - 1.0) if d > 0 else None)
+
+
+def study(rows: int = 3, sample_seed: int = 7) -> list[dict]:
+    drawn = [s for r in draw_rows(rows, sample_seed) for s in r.values()]
+    out = []
+    for e in ("position", "force"):
+        for s in [s for s in drawn if getattr(s, f"{e}_number")][:6]:
+            rec = {"experiment": e, "k": s.stiffness_at_ref_nm_per_rad, "b": s.hardening_per_rad,
+                   "d": s.damping_nms_per_rad, "cases": []}
+            for scale, q in CASES:
+                ke, de = errors(s, e, scale, q)
+                rec["cases"].append({"scale": scale, "quantized": q, "k_error": ke, "d_error": de})
+            ke, _ = errors(s.model_copy(update={"damping_nms_per_rad": 0.0}), e, 0.001, True)
+            rec["k_error_no_damping"] = ke
+            out.append(rec)
+            print(markdown_row(rec), flush=True)
+    return out
+
+
+def markdown_head() -> str:
+    cols = [f"scale {s:g}{'' if q else ', exact x'}: K / D err %" for s, q in CASES]
+    return ("| experiment | k, b, d | " + " | ".join(cols) + " | d = 0: K err % |\n"
+            + "| --- " * (len(cols) + 3) + "|")
+
+
+def markdown_row(r: dict) -> str:
+    cells = [f"{100 * c['k_error']:+.1f} / {100 * c['d_error']:+.0f}" for c in r["cases"]]
+    return (f"| {r['experiment']} | {r['k']:.2f}, {r['b']:.2f}, {r['d']:.4f} | " + " | ".join(cells)
+            + f" | {100 * r['k_error_no_damping']:+.1f} |")
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("--rows", type=int, default=3)
+    ap.add_argument("--sample-seed", type=int, default=7)
+    ap.add_argument("--json", type=Path, default=None)
+    args = ap.parse_args()
+    print(markdown_head(), flush=True)
+    res = study(args.rows, args.sample_seed)
+    if args.json:
+        args.json.write_text(json.dumps(res, indent=1))
+
+
+if __name__ == "__main__":
+    main()
