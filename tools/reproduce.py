@@ -317,7 +317,7 @@ def _print(main, sweep, json_path: Path, out_dir: Path) -> None:
 
     con = Console(highlight=False)
     if not con.is_terminal:
-        con = Console(width=140, highlight=False)  # piped to a file or CI log: do not squeeze the tables to 80 columns
+        con = Console(width=170, highlight=False)  # piped to a file or CI log: do not squeeze the tables to 80 columns
     m, t = main.meta, main.timing
     con.print(rich_table(f"Per pattern, ground truth ({m['rate_hz'] / 1000:g} kHz, {TEST_NAME})",
                          pattern_rows(main, "truth")))
