@@ -79,6 +79,10 @@ def _pct(x) -> str:
     return "n/a" if x is None else f"{100 * x:.1f}"
 
 
+def _red(x) -> str:
+    return "n/a" if x is None else f"{-100 * x:+.1f}%"
+
+
 def markdown(rows: list[dict]) -> str:
     head = ("| scale | experiment | set | K err median / worst % | K within 5% | D err median / worst % | "
             "proposed RMSE | reduction median / worst | success |\n" + "| --- " * 9 + "|")
@@ -87,8 +91,8 @@ def markdown(rows: list[dict]) -> str:
         lines.append(
             f"| {r['scale']:g} | {r['experiment']} | {r['set']} | {_pct(r['k_error_median'])} / "
             f"{_pct(r['k_error_worst'])} | {_pct(r['k_within_5pct'])}% | {_pct(r['d_error_median'])} / "
-            f"{_pct(r['d_error_worst'])} | {r['rmse_proposed_mean']:.4f} | -{_pct(r['reduction_median'])}% / "
-            f"-{_pct(r['reduction_worst'])}% | {_pct(r['success_proposed'])}% |")
+            f"{_pct(r['d_error_worst'])} | {r['rmse_proposed_mean']:.4f} | {_red(r['reduction_median'])} / "
+            f"{_red(r['reduction_worst'])} | {_pct(r['success_proposed'])}% |")
     return "\n".join(lines) + "\n"
 
 
@@ -100,7 +104,11 @@ def main() -> None:
     ap.add_argument("--sample-seed", type=int, default=1)
     ap.add_argument("--rate-hz", type=float, default=10_000.0)
     ap.add_argument("--duration-s", type=float, default=10.0)
+    ap.add_argument("--from-json", type=Path, default=None, help="only rewrite the table from an earlier run")
     args = ap.parse_args()
+    if args.from_json:
+        print(markdown(json.loads(args.from_json.read_text())))
+        return
     scales = [float(s) for s in args.scales.split(",") if s.strip()]
     rows = study(scales, args.random_rows, args.sample_seed, args.rate_hz, args.duration_s)
     args.out.mkdir(parents=True, exist_ok=True)
