@@ -42,6 +42,7 @@ _NAMED_UNITS: dict[str, str] = {
     "est_h": "N m",
     "est_ok": "bool",
     "est_status": "enum",
+    "alpha_state": "enum",
     "den": "N m",
     "tick": "count",
     "seq": "count",
