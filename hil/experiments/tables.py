@@ -63,7 +63,7 @@ def pattern_rows(res: Results, basis: str = "truth") -> Rows:
 
 def failure_rows(res: Results) -> Rows:
     """Every failed trial (safety trip), and the proposed trials' worst failure figures per experiment."""
-    head = ["experiment", "pattern", "sample", "method", "trip", "at", "max |tau|", "max true force"]
+    head = ["experiment", "pattern", "sample", "method", "trip", "at", "max torque", "max true force"]
     rows = []
     for t in res.trials:
         if t.failed:
@@ -77,7 +77,7 @@ def alpha_rows(res: Results) -> Rows:
     """Per experiment, the proposed trials' alpha figures: worst clamp/fallback fraction, den sign changes,
     largest alpha step, smallest blended force command, largest torque and true force."""
     head = ["experiment", "method", "max clamped", "max fallback", "trials with den sign changes",
-            "max |d alpha_A| per ms", "min force command", "max |tau|", "max true force"]
+            "max step of alpha_A per ms", "min force command", "max torque", "max true force"]
     rows = []
     for e in res.meta["experiments"]:
         pr = [t for t in res.trials if t.experiment == e and t.method == "proposed"]
