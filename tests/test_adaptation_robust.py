@@ -84,6 +84,7 @@ def test_robust_keeps_the_blended_position_in_the_safety_range():
     assert FALLBACK_CLAMPED not in states
 
 
+@pytest.mark.slow
 @pytest.mark.timeout(300)
 def test_closed_loop_alpha_step_is_bounded_and_force_command_never_pulls():
     """Force experiment on a drawn row with close, damped, hardening samples (the issue's
