@@ -59,8 +59,8 @@ class AdaptationConfig(StrictModel):
     method: Literal["paper", "robust"] = "robust"
     den_min: float = Field(0.001, gt=0, le=10)  # paper rule: |den| below this -> alpha_A = 1
     # robust rule: prior weight (den_rel_min * max(|f_A|, |f_B|, force_floor_nm))^2
-    den_rel_min: float = Field(0.05, gt=0, le=10)
-    force_floor_nm: float = Field(0.02, gt=0, le=100)
+    den_rel_min: float = Field(0.01, gt=0, le=10)
+    force_floor_nm: float = Field(0.1, gt=0, le=100)
     window_s: float = Field(0.002, gt=0, le=1)          # least-squares window (exponential)
     max_rate_per_ms: float = Field(0.2, gt=0, le=1000)  # |delta alpha_A| per millisecond
     prior_alpha: float = Field(1.0, ge=-1000, le=1000)  # where alpha_A goes when den says nothing
