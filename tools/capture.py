@@ -60,6 +60,12 @@ def _print_outcome(verb: str, out) -> None:
         line += (f"; RMSE {s['quantity']} {s['rmse_measured']:.5f} {s['unit']}"
                  + (f" (truth {s['rmse_true']:.5f})" if "rmse_true" in s else ""))
     print(line)
+    if "link_health" in s:
+        from hil.recording.analysis import link_health_text
+
+        print(link_health_text(s["link_health"]))
     detail = s.get("stop_detail")
     if out.stop_reason != "completed" and detail:
         print(f"stopped: {detail}")
+    if out.stop_reason == "amplifier_fault":
+        print("clear the latched fault with 'hil fault-reset --link L' once its cause is gone")

@@ -63,7 +63,13 @@ from firmware_protocol.version import check_version
 from hil.drivers.errors import fault_error
 from hil.drivers.link_config import LinkConfig, check_link, load_link
 from hil.drivers.transports import Transport, open_transport
-from hil.errors import DriverError, IncompatibleDeviceError, LinkTimeoutError, UsageError
+from hil.errors import (
+    AmplifierFaultError,
+    DriverError,
+    IncompatibleDeviceError,
+    LinkTimeoutError,
+    UsageError,
+)
 
 log = logging.getLogger(__name__)
 
@@ -200,6 +206,9 @@ class AmplifierDriver:
         self._last_rx = clock()
         self._answered_seq = -1
         self._replies: dict[MessageType, tuple] = {}
+        # False for the operator's commands (info, params, fault-reset): a FAULT_REPORT is
+        # recorded in last_fault / fault_code / state, not raised (they ask about faults)
+        self.raise_faults = True
         self._closed = False
         _open_drivers.add(self)
 
@@ -234,6 +243,18 @@ class AmplifierDriver:
         Raises IncompatibleDeviceError for another protocol major version (nothing is
         enabled), LinkTimeoutError naming the likely cause if the device does not answer.
         """
+        ident = self.identify(tries)
+        # start from a known torque-free state, whatever a previous host left
+        self._state_control(StateCommand.DISABLE)
+        # learn the device's command sequence and the start position: a command sent while
+        # DISABLED is never applied; TELEMETRY_REQUEST makes the device answer it
+        self._request_telemetry(seq=0)
+        self._seq = self.telemetry.seq_echo
+        return ident
+
+    def identify(self, tries: int = 3) -> DeviceIdentity:
+        """IDENTITY request and protocol check only: the device's state is left as it is
+        (what ``hil info`` and ``hil params`` use; :meth:`connect` also disables)."""
         reply = None
         for _ in range(tries):
             self.transport.send(MessageType.IDENTITY_REQUEST, _IDENTITY_REQUEST)
@@ -248,13 +269,20 @@ class AmplifierDriver:
         except VersionError as exc:
             raise IncompatibleDeviceError(f"{self._where()} refused: {exc}") from None
         self.identity = ident
-        # start from a known torque-free state, whatever a previous host left
-        self._state_control(StateCommand.DISABLE)
-        # learn the device's command sequence and the start position: a command sent while
-        # DISABLED is never applied; TELEMETRY_REQUEST makes the device answer it
-        self._request_telemetry(seq=0)
-        self._seq = self.telemetry.seq_echo
+        log.info("%s: %s", self._where(), ident)
         return ident
+
+    def read_heartbeat(self, timeout_s: float) -> tuple[int, int, int, int, int] | None:
+        """The next HEARTBEAT, ``(state, fault_code, status, rx_error_count, uptime_ms)``,
+        or None if none came within ``timeout_s``. Updates :attr:`state` and
+        :attr:`fault_code`; a FAULT_REPORT arriving meanwhile is kept in
+        :attr:`last_fault`, not raised (the caller asked about the state)."""
+        deadline = self.clock() + timeout_s
+        while True:
+            try:
+                return self._await(MessageType.HEARTBEAT, max(deadline - self.clock(), 0.0))
+            except AmplifierFaultError:
+                continue  # recorded in last_fault / fault_code by _on_other
 
     def _no_answer(self, what: str) -> None:
         t = self.transport
@@ -277,6 +305,7 @@ class AmplifierDriver:
 
         An amplifier in FAULT raises its fault (call :meth:`fault_reset` first).
         """
+        log.info("%s: ENABLE", self._where())
         self._state_control(StateCommand.ENABLE)
         if self.state != DeviceState.ENABLED:
             if self.state == DeviceState.FAULT:
@@ -287,12 +316,14 @@ class AmplifierDriver:
         return self.telemetry
 
     def disable(self) -> None:
+        log.info("%s: DISABLE", self._where())
         self._state_control(StateCommand.DISABLE)
 
     def quick_stop(self) -> None:
         self._state_control(StateCommand.QUICK_STOP)
 
     def fault_reset(self) -> None:
+        log.info("%s: FAULT_RESET", self._where())
         self._state_control(StateCommand.FAULT_RESET)
         if self.state == DeviceState.FAULT:
             raise fault_error(self.fault_code, None, self.node_id)
@@ -481,10 +512,13 @@ class AmplifierDriver:
             code, _state, _time, detail = fields
             self.last_fault = (code, detail)
             if code in LATCHING_FAULTS:
+                log.warning("%s: FAULT_REPORT code %d detail %d", self._where(), code, detail)
                 self.fault_code = code
                 self.state = DeviceState.FAULT
                 self._replies[t] = fields
-                raise fault_error(code, detail, self.node_id)
+                if self.raise_faults:
+                    raise fault_error(code, detail, self.node_id)
+                return
             self.stats.warnings += 1
             log.info("%s warning: %s", self._where(), fault_error(code, detail, self.node_id))
         self._replies[t] = fields
@@ -511,6 +545,7 @@ class AmplifierDriver:
 
     def _lost_link(self, what: str) -> None:
         silent_s = self.clock() - self._last_rx
+        log.warning("%s: no %s for %.1f ms; sending DISABLE", self._where(), what, silent_s * 1e3)
         self._send_disable_best_effort()
         limit = self.telemetry_timeout_s
         raise LinkTimeoutError(

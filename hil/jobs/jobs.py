@@ -24,7 +24,7 @@ from hil.errors import RecordingError, UsageError
 from hil.jobs.jobwriter import JobWriter
 from hil.jobs.progress import LiveProgress
 from hil.jobs.simbench import SimDirectBench, ZeroResult, ZeroSettings
-from hil.recording.analysis import recording_quantity, rmse_summary
+from hil.recording.analysis import link_health, recording_quantity, rmse_summary
 from hil.recording.demo import IdenticalDemonstrationsWarning, check_replay_pair, to_demonstration
 from hil.recording.reader import Recording, read_recording
 from hil.recording.units import infer_units
@@ -178,6 +178,7 @@ def _run(bench, ctrl: Controller, writer: JobWriter, spec: BenchSpec, quantity: 
         summary["runtime"] = {"rmse_position_rad": rr.rmse_position_rad,
                               "rmse_force_nm": rr.rmse_force_nm, "overruns": rr.overruns,
                               "dropped": rr.dropped}
+        summary["link_health"] = link_health(rr.summary())
     else:
         writer.close(reason, summary)
     return reason, summary, len(log)

@@ -170,3 +170,36 @@ def write_figures(rec: Recording, out_dir: Path, *, force: bool = False,
     fig.savefig(paths["estimates"], dpi=110)
     plt.close(fig)
     return list(paths.values())
+
+
+def link_health(summary: dict | None) -> dict[str, float | int] | None:
+    """The link's health over a run, from the summary a link run stores (RunResult.summary):
+    the share of ticks whose telemetry answered that tick's command (fresh), commands whose
+    telemetry never came (missing), telemetry answering an older command (late), duplicates,
+    frames that did not decode, scheduler overruns and recorder drops. None for a run with
+    no link (the in-process simulated bench)."""
+    if not summary or not isinstance(summary.get("link"), dict) or "n_ticks" not in summary:
+        return None
+    link = summary["link"]
+    ticks = int(summary.get("n_ticks") or 0)
+    not_fresh = int(summary.get("not_fresh") or 0)
+    return {
+        "ticks": ticks,
+        "fresh_pct": 100.0 * (ticks - not_fresh) / ticks if ticks else float("nan"),
+        "not_fresh": not_fresh,
+        "missing": int(link.get("missing", 0)),
+        "late": int(link.get("late", 0)),
+        "duplicates": int(link.get("duplicates", 0)),
+        "bad_frames": int(link.get("bad_frames", 0)),
+        "overruns": int(summary.get("overruns") or 0),
+        "recorder_drops": int(summary.get("dropped") or 0),
+    }
+
+
+def link_health_text(h: dict | None) -> str:
+    """One line: ``link: fresh 96.90% of 2000 ticks, missing 62, late 3, ...``."""
+    if h is None:
+        return "link: none (in-process simulated bench)"
+    return (f"link: fresh {h['fresh_pct']:.2f}% of {h['ticks']} ticks, missing {h['missing']}, "
+            f"late {h['late']}, duplicates {h['duplicates']}, bad frames {h['bad_frames']}, "
+            f"overruns {h['overruns']}, recorder drops {h['recorder_drops']}")

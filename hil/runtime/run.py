@@ -29,6 +29,7 @@ Bugs are re-raised after that; every other stop is reported in the returned
 from __future__ import annotations
 
 import copy
+import logging
 import math
 import os
 import signal
@@ -59,6 +60,7 @@ from hil.runtime.supervisor import Supervisor, Trip
 from hil.runtime.timing import TimingStats
 
 STAGES = ("control", "io", "handoff")
+_log = logging.getLogger(__name__)
 
 
 def _classify(exc: BaseException) -> tuple[Trip, str]:
@@ -330,6 +332,7 @@ class BenchRun:
                 rt_report = session.__enter__()
                 try:
                     self._enabling = True
+                    _log.info("run: %d ticks at %g Hz, enabling the amplifier", n, self.rate_hz)
                     drv.enable()
                     old_term = self._catch_sigterm(sched)
                     try:
@@ -365,6 +368,8 @@ class BenchRun:
         result = self._result(trip, detail, sres, rt_report, ring, log, sq)
         report = self._cleanup(ring, rec_proc, result.stop_reason, result.summary())
         result.recorder = report
+        _log.info("run stopped: %s after %d ticks%s", result.stop_reason, result.n_ticks,
+                  f" ({detail})" if detail else "")
         if report is not None:
             result.recorded = report.records_written
             result.dropped = report.dropped

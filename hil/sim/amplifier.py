@@ -31,6 +31,7 @@ that has stopped, whatever the time mode.
 
 from __future__ import annotations
 
+import logging
 import math
 import time
 from collections import deque
@@ -82,6 +83,8 @@ _SEQ_HALF = SEQ_MODULUS // 2
 _encode_heartbeat = ENCODERS[MessageType.HEARTBEAT]
 _encode_fault_report = ENCODERS[MessageType.FAULT_REPORT]
 _encode_identity = ENCODERS[MessageType.IDENTITY]
+
+log = logging.getLogger(__name__)
 
 
 class Plant(Protocol):
@@ -287,6 +290,7 @@ class SimulatedAmplifier:
         active = self.fault_code if self.state == DeviceState.FAULT and not (
             self._fault_cleared()) else FaultCode.NONE
         after = next_state(before, cmd, fault_active=active)
+        log.info("simulated amplifier: %s in %s -> %s", cmd.name, before.name, after.name)
         if cmd == StateCommand.QUICK_STOP:
             self.quick_stopped = True
         if after == DeviceState.ENABLED and before != DeviceState.ENABLED:
@@ -403,6 +407,7 @@ class SimulatedAmplifier:
         self.state = DeviceState.FAULT
         self.fault_code = code
         self._not_enabled_reported = False
+        log.warning("simulated amplifier: fault %s (detail %d)", code.name, detail)
         self._report(code, detail)
 
     def _warn(self, code: FaultCode, detail: int) -> None:

@@ -1,0 +1,377 @@
+"""The operator's device commands: identity and status, parameters, fault reset.
+
+What ``hil info``, ``hil params`` and ``hil fault-reset`` call (the tools only parse and
+print). Each opens one link, talks to the amplifier without enabling it, and leaves its
+state as it found it (``fault-reset`` aside, which is its purpose)::
+
+    with open_device("socketcand", channel=None) as dev:
+        info = device_info(dev)                  # identity, state, fault, params, link health
+        dump = dump_params(dev)                  # {"identity": {...}, "params": {...}}
+        set_params(dev, {"torque_limit_nm": 0.8})
+        restore_params(dev, dump)
+        clear_faults(dev)                        # FaultResetOutcome
+
+Parameter names, units and ranges come from firmware_protocol.params.PARAMS (the
+protocol's one table), never from a list of our own. A python-can ``virtual`` link
+starts the simulated amplifier in this process (python-can's virtual bus reaches only
+this process), as capture and replay do; every other link talks to whatever answers.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import math
+import statistics
+import time
+from collections.abc import Iterator
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+from firmware_protocol.enums import (
+    LATCHING_FAULTS,
+    DeviceState,
+    FaultCode,
+    ParamId,
+    StatusBits,
+    fault_meaning,
+)
+from firmware_protocol.params import PARAMS, ParamSpec
+from hil.drivers.amplifier import AmplifierDriver
+from hil.drivers.link_config import LinkConfig, load_link, resolve_link_path
+from hil.errors import AmplifierFaultError, DriverError, UsageError
+
+PARAM_BY_NAME: dict[str, ParamSpec] = {p.name: p for p in PARAMS.values()}
+WRITABLE: list[ParamSpec] = [p for p in PARAMS.values() if not p.read_only]
+IDENTITY_PARAMS: list[ParamSpec] = [p for p in PARAMS.values() if p.read_only]
+# identity values a restore must find equal (another kind of device: refused)
+MUST_MATCH = ("vendor_id", "product_id")
+DUMP_FORMAT = 1
+
+
+@dataclass
+class Device:
+    """One open link to one amplifier (and the in-process simulated one, for ``virtual``)."""
+
+    driver: AmplifierDriver
+    link: LinkConfig
+    label: str
+    sim: Any = None
+
+    def __post_init__(self) -> None:
+        self.driver.raise_faults = False  # these commands read faults; they do not stop on them
+
+    @property
+    def where(self) -> str:
+        return f"amplifier node {self.driver.node_id} on {self.label}"
+
+
+def _with_channel(link: LinkConfig, channel: str | None) -> LinkConfig:
+    if channel is None:
+        return link
+    if link.can is not None:
+        return link.model_copy(update={"can": link.can.model_copy(update={"channel": channel})})
+    return link.model_copy(update={"serial": link.serial.model_copy(update={"url": channel})})
+
+
+@contextlib.contextmanager
+def open_device(link: str | Path | LinkConfig, *, channel: str | None = None,
+                sample: str = "hard_springs", rate_hz: float | None = None) -> Iterator[Device]:
+    """Open ``link`` (a configs/links name, a path or a LinkConfig); closed on exit.
+
+    Closing a driver sends DISABLE (the driver's promise: never left with torque); these
+    commands never enable, so that changes nothing on a disabled or faulted amplifier.
+    """
+    if isinstance(link, LinkConfig):
+        cfg, label = link, link.name or link.kind
+    else:
+        path = resolve_link_path(link)
+        cfg = load_link(path)
+        label = f"{Path(path).stem} ({cfg.name})" if cfg.name else Path(path).stem
+    cfg = _with_channel(cfg, channel)
+    rate = float(rate_hz or cfg.rate_hz)
+    sim = None
+    if cfg.can is not None and cfg.can.interface == "virtual":
+        from hil.sim.amp_config import load_amplifier_config
+        from hil.sim.inprocess import InProcessAmplifier
+
+        sim = InProcessAmplifier(config=load_amplifier_config(), sample=sample, rate_hz=rate,
+                                 channel=cfg.can.channel)
+        drv = sim.driver(rate_hz=rate, reply_timeout_s=cfg.reply_timeout_s)
+    else:
+        drv = AmplifierDriver.from_link(cfg, rate_hz=rate)
+    try:
+        yield Device(drv, cfg, label, sim)
+    finally:
+        try:
+            drv.close()
+        finally:
+            if sim is not None:
+                sim.close()
+
+
+# ---------------------------------------------------------------------- status
+
+def heartbeat_timeout_s(dev: Device, period_ms: float | None = None) -> float:
+    """How long to wait for a heartbeat: 3 periods (the protocol's liveness rule), at least
+    the link's reply timeout."""
+    ms = period_ms if period_ms else 100.0
+    return max(3.0 * ms * 1e-3, dev.driver.reply_timeout_s)
+
+
+def read_state(dev: Device, period_ms: float | None = None) -> dict[str, Any]:
+    """State, latched fault and status bits from the next heartbeat."""
+    hb = dev.driver.read_heartbeat(heartbeat_timeout_s(dev, period_ms))
+    if hb is None:
+        return {"state": "unknown", "fault": None, "status": [], "heartbeat": False}
+    state, code, status, rx_errors, uptime_ms = hb
+    st = DeviceState(state)
+    fault = None
+    if code != FaultCode.NONE:
+        try:
+            name = FaultCode(code).name
+        except ValueError:
+            name = f"code {code}"
+        detail = dev.driver.last_fault[1] if dev.driver.last_fault and \
+            dev.driver.last_fault[0] == code else None
+        fault = {"code": int(code), "name": name, "latched": st == DeviceState.FAULT and (
+            code in LATCHING_FAULTS), "meaning": fault_meaning(code), "detail": detail}
+    return {
+        "state": st.name,
+        "fault": fault,
+        "status": [b.name for b in StatusBits if status & b],
+        "rx_error_count": int(rx_errors),
+        "uptime_s": uptime_ms / 1e3,
+        "heartbeat": True,
+    }
+
+
+def link_exchange(dev: Device, n: int = 50) -> dict[str, Any]:
+    """Link health over a short exchange: ``n`` IDENTITY round trips (answered by every
+    state, changing nothing), their times, the ones lost, heartbeats seen meanwhile and
+    frames that did not decode or were for other nodes."""
+    drv = dev.driver
+    t = drv.transport
+    hb0, bad0, rej0, foreign0 = drv.stats.heartbeats, drv.stats.bad_frames, t.rx_rejected, \
+        t.rx_foreign
+    rtts: list[float] = []
+    lost = 0
+    t0 = time.perf_counter()
+    for _ in range(n):
+        try:
+            rtts.append(drv.ping())
+        except DriverError:
+            lost += 1
+    elapsed = time.perf_counter() - t0
+    out: dict[str, Any] = {"requests": n, "answered": len(rtts), "lost": lost,
+                           "elapsed_s": elapsed,
+                           "heartbeats": drv.stats.heartbeats - hb0,
+                           "bad_frames": drv.stats.bad_frames - bad0 + t.rx_rejected - rej0,
+                           "foreign_frames": t.rx_foreign - foreign0}
+    if rtts:
+        srt = sorted(rtts)
+        out.update(rtt_median_ms=statistics.median(srt) * 1e3,
+                   rtt_p99_ms=srt[min(len(srt) - 1, math.ceil(0.99 * len(srt)) - 1)] * 1e3,
+                   rtt_max_ms=srt[-1] * 1e3)
+    return out
+
+
+def device_info(dev: Device, *, exchange: int = 50) -> dict[str, Any]:
+    """Everything ``hil info`` shows, as plain data (``--json`` prints it as is)."""
+    drv = dev.driver
+    ident = drv.identify()
+    params = read_params(dev)
+    state = read_state(dev, params.get("heartbeat_period_ms"))
+    health = link_exchange(dev, exchange)
+    fw = int(params.get("firmware_version", ident.firmware_major << 8 | ident.firmware_minor))
+    return {
+        "link": dev.label,
+        "transport": drv.transport.description,
+        "node_id": drv.node_id,
+        "identity": {"vendor_id": ident.vendor_id, "product_id": ident.product_id,
+                     "serial_number": params.get("serial_number"),
+                     "firmware": f"{fw >> 8}.{fw & 0xFF}",
+                     "protocol": f"{ident.protocol_major}.{ident.protocol_minor}",
+                     "encoder_counts_per_rev": params.get("encoder_counts_per_rev")},
+        "period": {"link_rate_hz": dev.link.rate_hz, "link_period_s": dev.link.period_s,
+                   "telemetry_divider": params.get("telemetry_divider"),
+                   "heartbeat_period_ms": params.get("heartbeat_period_ms"),
+                   "watchdog_timeout_us": params.get("watchdog_timeout_us")},
+        **state,
+        "params": params,
+        "link_health": health,
+    }
+
+
+# ------------------------------------------------------------------ parameters
+
+def spec_named(name: str) -> ParamSpec:
+    try:
+        return PARAM_BY_NAME[name]
+    except KeyError:
+        raise UsageError(f"unknown parameter {name!r} (known: {', '.join(PARAM_BY_NAME)})"
+                         ) from None
+
+
+def physical(p: ParamSpec, value: float) -> float | int:
+    """A decoded value as written by a person: an int, or the float rounded to the wire's
+    resolution (800000 * 1e-6 reads 0.8, not 0.7999999999999999)."""
+    if p.scale is None:
+        return int(value)
+    return round(float(value), max(0, math.ceil(-math.log10(p.scale))))
+
+
+def read_params(dev: Device, names: list[str] | None = None) -> dict[str, float | int]:
+    """Values of ``names`` (default every parameter), in the units of PARAMS."""
+    specs = [spec_named(n) for n in names] if names else list(PARAMS.values())
+    return {p.name: physical(p, dev.driver.read_param(p.id)) for p in specs}
+
+
+def check_value(p: ParamSpec, value: Any) -> float | int:
+    """``value`` as this parameter takes it, or UsageError naming its range and unit."""
+    unit = f" {p.unit}" if p.unit else ""
+    if p.read_only:
+        raise UsageError(f"{p.name} is read-only (an identity value)")
+    if isinstance(value, bool):
+        raise UsageError(f"{p.name}: expected a number, got {value!r}")
+    if isinstance(value, str):
+        try:
+            value = int(value, 0) if p.scale is None else float(value)
+        except ValueError:
+            kind = "an integer" if p.scale is None else "a number"
+            raise UsageError(f"{p.name}: expected {kind}, got {value!r}") from None
+    if p.scale is None:
+        if isinstance(value, float):
+            if not value.is_integer():
+                raise UsageError(f"{p.name} is an integer{unit}, got {value!r}")
+            value = int(value)
+    else:
+        value = float(value)
+    if not (isinstance(value, int) or math.isfinite(value)) or not p.lo <= value <= p.hi:
+        raise UsageError(f"{p.name} = {value!r} is out of range {p.lo:g}..{p.hi:g}{unit}")
+    return value
+
+
+def refuse_if_enabled(dev: Device) -> dict[str, Any]:
+    """Parameters are written only while the amplifier is not ENABLED (the protocol's rule,
+    checked here first so the operator hears it before anything is sent)."""
+    st = read_state(dev)
+    if st["state"] == DeviceState.ENABLED.name:
+        raise UsageError(f"{dev.where} is ENABLED (a run in progress?): parameters are written "
+                         "only while it is disabled; stop the run first")
+    return st
+
+
+def set_params(dev: Device, values: dict[str, Any]) -> dict[str, float | int]:
+    """Write ``values`` ({name: value}); returns what the amplifier holds afterwards."""
+    checked = {n: check_value(spec_named(n), v) for n, v in values.items()}
+    dev.driver.identify()
+    refuse_if_enabled(dev)
+    got: dict[str, float | int] = {}
+    for name, v in checked.items():
+        p = PARAM_BY_NAME[name]
+        got[name] = physical(p, dev.driver.write_param(p.id, v))
+    return got
+
+
+def dump_params(dev: Device) -> dict[str, Any]:
+    """Every parameter as a TOML-ready document: identity values and writable ones."""
+    ident = dev.driver.identify()
+    values = read_params(dev)
+    return {
+        "format": DUMP_FORMAT,
+        "device": {"link": dev.label, "node_id": dev.driver.node_id,
+                   "protocol": f"{ident.protocol_major}.{ident.protocol_minor}"},
+        "identity": {p.name: values[p.name] for p in IDENTITY_PARAMS},
+        "params": {p.name: values[p.name] for p in WRITABLE},
+    }
+
+
+def dump_toml(doc: dict[str, Any]) -> str:
+    import tomli_w
+
+    lines = ["# hil params dump: restore with 'hil params restore FILE --link L'",
+             "# [params] are written back; [identity] is checked (vendor_id, product_id must",
+             "# match). Units are in the names; ranges: 'hil params list'.", ""]
+    return "\n".join(lines) + tomli_w.dumps(doc)
+
+
+def load_dump(path: Path) -> dict[str, Any]:
+    """A dump file, checked: known names, values in range (the error names the key)."""
+    import tomllib
+
+    try:
+        doc = tomllib.loads(Path(path).read_text(encoding="utf-8"))
+    except FileNotFoundError:
+        raise UsageError(f"{path}: no such file") from None
+    except (OSError, UnicodeDecodeError, tomllib.TOMLDecodeError) as exc:
+        raise UsageError(f"{path}: not a parameter dump: {exc}") from None
+    if doc.get("format") != DUMP_FORMAT or not isinstance(doc.get("params"), dict):
+        raise UsageError(f"{path}: not a parameter dump of format {DUMP_FORMAT} "
+                         "(expected format = 1 and a [params] table)")
+    for name, v in doc["params"].items():
+        try:
+            check_value(spec_named(name), v)
+        except UsageError as exc:
+            raise UsageError(f"{path}: [params] {exc}") from None
+    return doc
+
+
+@dataclass
+class RestoreOutcome:
+    written: dict[str, float | int]
+    unchanged: list[str]
+    warnings: list[str] = field(default_factory=list)
+
+
+def restore_params(dev: Device, doc: dict[str, Any]) -> RestoreOutcome:
+    """Write a dump's [params] back (only those that differ), after checking [identity]."""
+    now = dump_params(dev)
+    notes = []
+    for key, want in (doc.get("identity") or {}).items():
+        have = now["identity"].get(key)
+        if have == want:
+            continue
+        if key in MUST_MATCH:
+            raise UsageError(f"the dump is of another device: {key} {want!r} in the file, "
+                             f"{have!r} on {dev.where}")
+        notes.append(f"{key}: {want!r} in the file, {have!r} on the device")
+    changes = {k: v for k, v in doc["params"].items() if now["params"].get(k) != v}
+    written = set_params(dev, changes) if changes else {}
+    unchanged = [k for k in doc["params"] if k not in changes]
+    return RestoreOutcome(written, unchanged, notes)
+
+
+# ---------------------------------------------------------------- fault reset
+
+@dataclass
+class FaultResetOutcome:
+    before: dict[str, Any]  # read_state before
+    after: dict[str, Any]   # read_state after (equal to before when nothing was latched)
+    cleared: bool
+    refused: str = ""       # why the amplifier kept its fault
+
+
+def clear_faults(dev: Device) -> FaultResetOutcome:
+    """Read and show the latched fault, send FAULT_RESET, read the state again.
+
+    The amplifier clears a fault only once its cause has gone (a position back inside its
+    limits, an encoder counting again); while it persists FAULT_RESET leaves it in FAULT
+    and this says so (``refused``). Nothing is sent to an amplifier that is not in FAULT.
+    """
+    drv = dev.driver
+    drv.identify()
+    period = drv.read_param(ParamId.HEARTBEAT_PERIOD_MS)
+    before = read_state(dev, period)
+    if before["state"] != DeviceState.FAULT.name:
+        return FaultResetOutcome(before, before, cleared=False)
+    refused = ""
+    try:
+        drv.fault_reset()
+    except AmplifierFaultError as exc:
+        refused = str(exc)
+    after = read_state(dev, period)
+    if after["state"] == DeviceState.FAULT.name and not refused:
+        refused = f"still in FAULT ({(after['fault'] or {}).get('name', '?')})"
+    return FaultResetOutcome(before, after, cleared=not refused, refused=refused)
+
