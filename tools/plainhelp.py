@@ -14,7 +14,7 @@ import argparse
 import re
 
 # :role:`text` or :role:`title <target>` (Sphinx roles): keep the text / title
-_ROLE = re.compile(r":[a-z]+(?::[a-z]+)?:`~?([^`<]*?)(?:\s*<[^>]*>)?`")
+_ROLE = re.compile(r":[a-z]+(?::[a-z]+)?:`(~?)([^`<]*?)(?:\s*<[^>]*>)?`")
 _LITERAL = re.compile(r"``(.+?)``")
 _EMPHASIS = re.compile(r"(?<![\w*])\*\*?([^*\s][^*]*?)\*\*?(?![\w*])")
 _LINK = re.compile(r"`([^`<]+?)\s*<[^>]+>`_+")
@@ -25,15 +25,16 @@ def plain_text(text: str) -> str:
     """The reST markup of ``text`` removed, its layout (line breaks, indents) kept."""
     if not text:
         return text
-    out = _ROLE.sub(r"\1", text)
+    # "~a.b.C" shows as "C" (Sphinx's rule), "a.b.C" as written
+    out = _ROLE.sub(lambda m: m[2].rsplit(".", 1)[-1] if m[1] else m[2], text)
     out = _LITERAL.sub(r"\1", out)
     out = _LINK.sub(r"\1", out)
     out = _INTERPRETED.sub(r"\1", out)
     out = _EMPHASIS.sub(r"\1", out)
     # "Examples::" introduces a literal block; a lone "::" line just ends the paragraph
-    out = re.sub(r"(?m)^(\s*)::\s*$\n?", "", out)
-    out = re.sub(r"(?m)(\S)::\s*$", r"\1:", out)
-    out = re.sub(r"(?m)\s+::\s*$", "", out)
+    out = re.sub(r"(?m)^[ \t]*::[ \t]*\n", "", out)
+    out = re.sub(r"(?m)(\S)::[ \t]*$", r"\1:", out)
+    out = re.sub(r"(?m)[ \t]+::[ \t]*$", "", out)
     return out
 
 
