@@ -79,8 +79,15 @@ def test_file_opens_with_the_mcap_library_and_has_plot_channel(tmp_path):
         assert counts[topics["/hil/plot"].id] == 1000   # every 4th of 4000 samples
         # 50 ms blocks at 4 kHz (200 samples), plus a short block at each 0.2 s flush
         assert 4000 // 200 <= counts[topics["/hil/samples"].id] <= 4000 // 200 + 4000 // 800
-        blocks = [json.loads(m.data) for _, _, m in reader.iter_messages(topics=["/hil/samples"])]
+        msgs = [m for _, _, m in reader.iter_messages(topics=["/hil/samples"])]
+        blocks = [json.loads(m.data) for m in msgs]
         assert max(len(b["t_s"]) for b in blocks) == 200
+        # each block is stamped with its own first sample's time, log and publish time alike
+        start_ns = msgs[0].log_time
+        for m, b in zip(msgs, blocks, strict=True):
+            want_ns = start_ns + round(b["t_s"][0] * 1e9) - round(blocks[0]["t_s"][0] * 1e9)
+            assert m.publish_time == m.log_time == want_ns
+        assert len({m.publish_time for m in msgs}) == len(msgs)
         assert sum(len(b["t_s"]) for b in blocks) == 4000
         plot = [json.loads(m.data) for _, ch, m in reader.iter_messages(topics=["/hil/plot"])]
         assert [p["index"] for p in plot[:3]] == [0, 4, 8]

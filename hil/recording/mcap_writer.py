@@ -360,8 +360,10 @@ class RunWriter:
         cols = {}
         for name in self.dtype.names:
             cols[name] = msg[name] = _column(block[name])
-        w.add_message(self._ch[TOPIC_SAMPLES], self._log_time(first, None if t is None
-                      else float(t[0])), _dumps(msg), self._start_ns, sequence=first)
+        # log and publish time: the block's first sample (a constant publish time piles
+        # every block at t0 in tools that plot by publish time, e.g. PlotJuggler)
+        lt0 = self._log_time(first, None if t is None else float(t[0]))
+        w.add_message(self._ch[TOPIC_SAMPLES], lt0, _dumps(msg), lt0, sequence=first)
         # decimated per-sample view: sample indices that are multiples of plot_every
         start = (-first) % self.plot_every
         names = self.dtype.names
