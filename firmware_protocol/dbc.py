@@ -1,5 +1,15 @@
 """DBC export, generated with cantools from the construct definitions (never hand written).
 
+What the DBC says beyond the field layout:
+
+* every flags field (``status``, ``flags``) as one 1-bit signal per bit, named
+  ``<field>_<flag>`` (``status_enabled``, ``status_fault``, ...) or ``<field>_bit<n>`` for a
+  bit this version does not name, so a DBC tool shows each status bit by name;
+* ``GenMsgCycleTime`` of the cyclic messages (``MessageSpec.cycle_time_ms``);
+* the parameter value multiplexed by ``param_id``: one signal per known parameter and a
+  default, ``value_raw`` (the raw int32), for every other id, so an id a newer minor
+  version adds still decodes.
+
 The shipped ``firmware_protocol/hil_gripper.dbc`` holds the ids of node 1; ``hil protocol
 dbc --node-id N`` writes the same database for another node. Regenerate the shipped file
 with ``hil protocol dbc`` and check it with ``hil protocol dbc --check``.
@@ -53,6 +63,21 @@ def _signal(field: Field, start: int, **mux: object) -> Signal:
     )
 
 
+def _flag_bits(field: Field, start: int) -> list[Signal]:
+    """One 1-bit signal per bit of a flags field (unnamed bits too: nothing is lost)."""
+    names = {m.value.bit_length() - 1: m.name for m in field.flags}
+    out = []
+    for bit in range(field.bits):
+        flag = names.get(bit)
+        label = flag.lower() if flag else f"bit{bit}"
+        what = f"flag {flag}" if flag else "not defined by this protocol version (0)"
+        out.append(Signal(name=f"{field.field_name}_{label}", start=start + bit, length=1,
+                          byte_order="little_endian", is_signed=False,
+                          conversion=BaseConversion.factory(scale=1, offset=0),
+                          minimum=0, maximum=1, comment=f"{field.doc}, bit {bit}: {what}"))
+    return out
+
+
 def _signals(spec: MessageSpec) -> list[Signal]:
     signals: list[Signal] = []
     offset = 0
@@ -68,6 +93,9 @@ def _signals(spec: MessageSpec) -> list[Signal]:
             continue  # left zero by cantools' encoder (unused bits)
         if switch_offset is not None and start == switch_offset * 8:
             continue  # parameter values, added below as multiplexed signals
+        if field.kind == "flags":
+            signals.extend(_flag_bits(field, start))
+            continue
         is_mux = spec.has_param_value and field.field_name == "param_id"
         signals.append(_signal(field, start, is_multiplexer=is_mux))
     if switch_offset is not None:
@@ -78,6 +106,10 @@ def _signals(spec: MessageSpec) -> list[Signal]:
                     field, switch_offset * 8, multiplexer_ids=[pid], multiplexer_signal="param_id"
                 )
             )
+        # the default: every id the table does not define (param_id is one byte)
+        others = [i for i in range(256) if i not in switch.cases]
+        signals.append(_signal(switch.default, switch_offset * 8, multiplexer_ids=others,
+                               multiplexer_signal="param_id"))
     return signals
 
 
@@ -94,6 +126,7 @@ def build_database(node_id: int = DEFAULT_NODE_ID) -> Database:
                 signals=_signals(spec),
                 comment=f"{spec.doc} {spec.timing}",
                 senders=[HOST_NODE if host_sends else DEVICE_NODE],
+                cycle_time=spec.cycle_time_ms,
             )
         )
     for m in messages:

@@ -49,6 +49,9 @@ TORQUE_RAW_LIMIT_MEAS = 1 << 16  # 17-bit signed: -65536 .. 65535
 # The command accepts exactly the range telemetry can report: -6.5536 .. +6.5535 Nm.
 TORQUE_REF_RAW_MIN = -6_553_600
 TORQUE_REF_RAW_MAX = 6_553_500
+# The cyclic exchange's period at the default 1 kHz (configs/links rate_hz); the DBC's
+# GenMsgCycleTime is in whole milliseconds, so faster rates cannot be written there.
+DEFAULT_CYCLE_TIME_MS = 1
 
 
 def _f(field: Field) -> c.Renamed:
@@ -96,6 +99,9 @@ class MessageSpec:
     doc: str
     timing: str
     broadcast_ok: bool = False
+    # period of a cyclic message at its default rate (the DBC's GenMsgCycleTime); None: on
+    # demand. COMMAND/TELEMETRY run at the link's rate_hz (1 kHz by default, 1-10 kHz).
+    cycle_time_ms: int | None = None
 
     @property
     def name(self) -> str:
@@ -151,6 +157,7 @@ def _message(
     timing: str,
     *subcons: c.Renamed,
     broadcast_ok: bool = False,
+    cycle_time_ms: int | None = None,
 ) -> MessageSpec:
     st = c.Struct(*subcons)
     size = st.sizeof() if not any(isinstance(s.subcon, c.Switch) for s in subcons) else None
@@ -160,7 +167,7 @@ def _message(
         )
     if size > 8:
         raise TypeError(f"{mt.name} is {size} bytes; classic CAN carries 8")
-    spec = MessageSpec(mt, direction, st, size, doc, timing, broadcast_ok)
+    spec = MessageSpec(mt, direction, st, size, doc, timing, broadcast_ok, cycle_time_ms)
     for field, _ in spec.leaves():
         field.message_name = mt.name
     return spec
@@ -197,6 +204,7 @@ _MESSAGE_LIST = [
                        doc="motor-side torque reference")),
         _f(FlagsField(c.Int8ul, "flags", CommandFlags, doc="CommandFlags")),
         _f(ReservedField(c.Int16ul)),
+        cycle_time_ms=DEFAULT_CYCLE_TIME_MS,
     ),
     _message(
         MessageType.TELEMETRY, DEVICE_TO_HOST,
@@ -215,6 +223,7 @@ _MESSAGE_LIST = [
         ),
         _f(ModularField(c.Int16ul, "device_time_us", unit="us",
                         doc="device clock at the sample instant, modulo 65536 us")),
+        cycle_time_ms=DEFAULT_CYCLE_TIME_MS,
     ),
     _message(
         MessageType.HEARTBEAT, DEVICE_TO_HOST,
@@ -228,6 +237,7 @@ _MESSAGE_LIST = [
         _f(IntField(c.Int8ul, "rx_error_count",
                     doc="malformed frames received since boot, saturating at 255")),
         _f(ModularField(c.Int32ul, "uptime_ms", unit="ms", doc="time since boot, wraps")),
+        cycle_time_ms=int(PARAMS[ParamId.HEARTBEAT_PERIOD_MS].default),
     ),
     _message(
         MessageType.PARAM_READ, HOST_TO_DEVICE,

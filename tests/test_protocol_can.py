@@ -77,7 +77,23 @@ def test_shipped_dbc_is_current():
     assert dbc.dbc_is_current(), "run 'hil protocol dbc' and commit the DBC"
 
 
-_DB = cantools.database.load_file(str(dbc.DBC_PATH))
+_DB = cantools.database.load_file(str(dbc.DBC_PATH))  # strict: overlapping signals refused
+
+
+def as_dbc_signals(mt: MessageType, ours: dict) -> dict:
+    """Our decoded fields as the DBC names them: each flags field as one signal per bit,
+    the parameter value under the parameter's name (or value_raw for an unknown id)."""
+    out = dict(ours)
+    for f in MESSAGES[mt].fields():
+        if f.kind == "flags":
+            v = int(out.pop(f.field_name))
+            names = {m.value.bit_length() - 1: m.name.lower() for m in f.flags}
+            for bit in range(f.bits):
+                out[f"{f.field_name}_{names.get(bit, f'bit{bit}')}"] = (v >> bit) & 1
+    if MESSAGES[mt].has_param_value:
+        spec = param_spec(out["param_id"])
+        out[spec.name if spec is not None else "value_raw"] = out.pop("value")
+    return out
 
 
 @settings(max_examples=600, deadline=None)
@@ -86,21 +102,28 @@ def test_cantools_decodes_our_frames_to_the_same_values(msg):
     mt, fields = msg
     frame_id = can_id(mt, dbc.DEFAULT_NODE_ID)
     payload = encode(mt, **fields)
-    ours = decode(mt, payload)
-    if MESSAGES[mt].has_param_value:
-        spec = param_spec(ours["param_id"])
-        if spec is None:
-            # The DBC has signals only for the parameters this version defines.
-            with pytest.raises(cantools.database.DecodeError, match="multiplexer id"):
-                _DB.decode_message(frame_id, payload, decode_choices=False)
-            return
-        ours[spec.name] = ours.pop("value")
+    ours = as_dbc_signals(mt, decode(mt, payload))
     theirs = _DB.decode_message(frame_id, payload, decode_choices=False)
     assert set(theirs) == set(ours)
     for key, value in ours.items():
         assert theirs[key] == pytest.approx(float(value), abs=1e-9), key
     # And cantools encodes those values back to our exact bytes.
     assert _DB.encode_message(frame_id, theirs, scaling=True) == payload
+
+
+def test_dbc_cycle_times_status_bits_and_default_multiplexer():
+    tel = _DB.get_message_by_name("TELEMETRY")
+    hb = _DB.get_message_by_name("HEARTBEAT")
+    assert _DB.get_message_by_name("COMMAND").cycle_time == 1 and tel.cycle_time == 1
+    assert hb.cycle_time == 100  # heartbeat_period_ms default
+    assert _DB.get_message_by_name("STATE_CONTROL").cycle_time is None
+    bits = {s.name: s.start for s in tel.signals if s.length == 1}
+    assert bits["status_enabled"] == 24 and bits["status_fault"] == 25
+    assert bits["status_warning"] == 29 and bits["status_bit6"] == 30
+    # a parameter id this version does not define (48) decodes as value_raw
+    payload = encode(MessageType.PARAM_RESPONSE, param_id=48, result=1, value=-7)
+    got = _DB.decode_message(can_id(MessageType.PARAM_RESPONSE, 1), payload, decode_choices=False)
+    assert got == {"param_id": 48, "result": 1, "value_raw": -7}
 
 
 def test_dbc_for_another_node(tmp_path):

@@ -74,20 +74,23 @@ def test_accept_cases_raw_values_match_the_bits():
 
 
 def test_all_accept_cases_through_cantools():
+    """Every golden vector, of every node, unknown parameter included, decodes with the
+    shipped DBC (by message name: one DBC lists one node's ids, the layout is the same) to
+    the vector's values, and encodes back to its bytes."""
+    from test_protocol_can import as_dbc_signals
+
     db = cantools.database.load_file(str(dbc.DBC_PATH))
     for case in GOLDEN["accept"]:
-        if case["node_id"] != dbc.DEFAULT_NODE_ID:
-            continue
         mt = MessageType[case["message"]]
         payload = bytes.fromhex(case["payload_hex"])
-        if case["name"] == "param_response_unknown_param":
-            continue  # no DBC signal for a parameter this version lacks
-        got = db.decode_message(int(case["can_id"], 16), payload, decode_choices=False)
-        for key, entry in case["fields"].items():
-            name = entry.get("param", key)
-            assert got[name] == pytest.approx(entry["raw"] * (
-                1 if not isinstance(entry["value"], float) or entry["raw"] == 0
-                else entry["value"] / entry["raw"]), abs=1e-9), (case["name"], key)
+        got = db.decode_message(case["message"], payload, decode_choices=False)
+        # enums by their raw number (decode_choices=False), the rest in physical units
+        want = as_dbc_signals(mt, {k: e["raw"] if isinstance(e["value"], str) else e["value"]
+                                   for k, e in case["fields"].items()})
+        assert set(got) == set(want), case["name"]
+        for name, value in want.items():
+            assert got[name] == pytest.approx(float(value), abs=1e-9), (case["name"], name)
+        assert db.encode_message(case["message"], got, scaling=True) == payload, case["name"]
         assert set(decode(mt, payload)) == set(case["fields"])
 
 
