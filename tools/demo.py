@@ -44,12 +44,19 @@ def add_subparser(sub) -> None:
     p.add_argument("--link", default=None,
                    help="link config (configs/links/NAME.toml); default: the in-process simulated bench")
     p.add_argument("--force", action="store_true", help="overwrite files of an earlier demo in --out")
+    p.add_argument("--pace", action="store_true",
+                   help="simulated bench: run at wall-clock speed (e.g. to watch it with --live)")
+    from tools.liveargs import add_live_args
+
+    add_live_args(p)
     p.set_defaults(func=run)
 
 
 def run(args) -> int:
     t0 = time.perf_counter()
-    kw = {}
+    from tools.liveargs import live_config
+
+    kw = {"live": live_config(args), "pace": bool(args.pace)}
     if args.samples is not None:
         kw["samples_path"] = args.samples
     samples = load_samples(args.samples)

@@ -26,6 +26,7 @@ from hil.jobs.progress import LiveProgress
 from hil.jobs.simbench import SimDirectBench, ZeroResult, ZeroSettings
 from hil.recording.analysis import link_health, recording_quantity, rmse_summary
 from hil.recording.demo import IdenticalDemonstrationsWarning, check_replay_pair, to_demonstration
+from hil.recording.live import LiveConfig
 from hil.recording.reader import Recording, read_recording
 from hil.recording.units import infer_units
 from hil.runtime.config import load_safety_config
@@ -57,6 +58,7 @@ class BenchSpec:
     bus_log: Path | None = None
     channel: str | None = None      # overrides the link's CAN channel / serial URL
     watchdog_ms: float | None = None  # sets the amplifier's command watchdog (links only)
+    live: LiveConfig | None = None  # a Foxglove WebSocket live view, from the file's writer
 
     @property
     def simulated_direct(self) -> bool:
@@ -233,7 +235,7 @@ def capture(out: str | Path, *, mode: str, spec: BenchSpec, rate_hz: float = 200
         })
         writer = JobWriter(out, kind="demonstration", metadata=meta, channels=bench.dtype,
                            units=_units(bench.dtype), reference_position_rad=ref_x,
-                           reference_force_nm=ref_f, force=force,
+                           reference_force_nm=ref_f, force=force, live=spec.live,
                            progress=LiveProgress(label=f"capture {mode} on {spec.sample}",
                                                  duration_s=duration_s, rate_hz=rate_hz,
                                                  force_limit_nm=limit, enabled=progress))
@@ -316,7 +318,7 @@ def replay(out: str | Path, demo_paths: list[str | Path], *, spec: BenchSpec,
         })
         writer = JobWriter(out, kind="run", metadata=meta, channels=bench.dtype,
                            units=_units(bench.dtype), reference_position_rad=ref_x,
-                           reference_force_nm=ref_f, force=force,
+                           reference_force_nm=ref_f, force=force, live=spec.live,
                            progress=LiveProgress(label=f"replay {method} on {spec.sample}",
                                                  duration_s=demos[0].duration_s,
                                                  rate_hz=rate_hz, force_limit_nm=limit,

@@ -43,6 +43,7 @@ from mcap.writer import CompressionType, Writer
 import hil
 from hil.errors import RecordingError, UsageError
 from hil.recording import tomldump
+from hil.recording.live import LiveConfig, LiveServer
 
 FORMAT = "hil-recording/1"
 KINDS = ("demonstration", "run")
@@ -144,6 +145,7 @@ class RunWriter:
         plot_rate_hz: float = 1000.0,
         flush_interval_s: float = 0.2,
         compression: str = "zstd",
+        live: LiveConfig | None = None,
     ):
         if kind not in KINDS:
             raise UsageError(f"recording kind must be one of {KINDS}, got {kind!r}")
@@ -191,6 +193,8 @@ class RunWriter:
         self._last_flush_wall = 0.0
         self._last_flush_index = 0
         self._has_t = "t_s" in dtype.names
+        self.live = live.check() if live is not None else None
+        self._live: LiveServer | None = None
 
     # -- lifecycle -------------------------------------------------------------------------
     def _check_target(self) -> None:
@@ -268,15 +272,29 @@ class RunWriter:
                            "n_samples": {"type": "integer"}},
         }
         self._ch = {}
+        if self.live is not None:
+            self._live = LiveServer(self.live)
         for topic, schema in ((TOPIC_META, meta_schema), (TOPIC_SAMPLES, block_schema),
                               (TOPIC_PLOT, plot_schema), (TOPIC_STOP, stop_schema)):
             sid = w.register_schema(schema["title"], "jsonschema", _dumps(schema))
             self._ch[topic] = w.register_channel(topic, "json", sid)
+            if self._live is not None:
+                self._live.add_channel(topic, schema["title"], _dumps(schema))
         self.metadata.setdefault("created_unix_ns", self._start_ns)
         meta = self.full_metadata()
         w.add_metadata("hil.recording", self._metadata_record(meta))
         w.add_message(self._ch[TOPIC_META], self._start_ns, _dumps(meta), self._start_ns)
+        if self._live is not None:
+            self._live.set_meta(TOPIC_META, _dumps(meta), self._start_ns)
         self._flush()
+
+    def _add(self, topic: str, log_time_ns: int, data: bytes, publish_time_ns: int,
+             sequence: int = 0) -> None:
+        """One message into the file, and the same bytes to the live view if there is one."""
+        self._mcap.add_message(self._ch[topic], log_time_ns, data, publish_time_ns,
+                               sequence=sequence)
+        if self._live is not None:
+            self._live.publish(topic, data, log_time_ns)
 
     def full_metadata(self) -> dict:
         """The /hil/meta message: caller's metadata plus what the writer knows."""
@@ -353,7 +371,6 @@ class RunWriter:
 
     def _emit(self, n: int) -> None:
         block = self._take(n)
-        w = self._mcap
         first = self._n_written
         t = block["t_s"] if self._has_t else None
         msg = {"first_index": first}
@@ -363,7 +380,7 @@ class RunWriter:
         # log and publish time: the block's first sample (a constant publish time piles
         # every block at t0 in tools that plot by publish time, e.g. PlotJuggler)
         lt0 = self._log_time(first, None if t is None else float(t[0]))
-        w.add_message(self._ch[TOPIC_SAMPLES], lt0, _dumps(msg), lt0, sequence=first)
+        self._add(TOPIC_SAMPLES, lt0, _dumps(msg), lt0, sequence=first)
         # decimated per-sample view: sample indices that are multiples of plot_every
         start = (-first) % self.plot_every
         names = self.dtype.names
@@ -373,7 +390,7 @@ class RunWriter:
             for name in names:
                 row[name] = cols[name][i]
             lt = self._log_time(idx, None if t is None else float(t[i]))
-            w.add_message(self._ch[TOPIC_PLOT], lt, _dumps(row), lt, sequence=idx)
+            self._add(TOPIC_PLOT, lt, _dumps(row), lt, sequence=idx)
         self._n_written += n
 
     def _flush(self) -> None:
@@ -392,10 +409,13 @@ class RunWriter:
         end_ns = self._log_time(self._n_written, None)
         stop = {"stop_reason": str(stop_reason), "summary": _sanitize(summary or {}),
                 "n_samples": self._n_written}
-        w.add_message(self._ch[TOPIC_STOP], end_ns, _dumps(stop), end_ns)
+        self._add(TOPIC_STOP, end_ns, _dumps(stop), end_ns)
         w.add_metadata("hil.stop", self._metadata_record(stop))
         w.finish()
         self._fh.flush()
         os.fsync(self._fh.fileno())
         self._fh.close()
         self._closed = True
+        if self._live is not None:
+            live, self._live = self._live, None
+            live.close()

@@ -1,0 +1,30 @@
+"""``--live``: a Foxglove WebSocket live view of the run (capture, replay, demo)."""
+
+from __future__ import annotations
+
+import argparse
+
+
+def add_live_args(p: argparse.ArgumentParser) -> None:
+    g = p.add_argument_group("live view")
+    g.add_argument("--live", action="store_true",
+                   help="serve the run live to Foxglove (Open connection -> Foxglove WebSocket "
+                        "-> ws://127.0.0.1:PORT): the file's channels, as they are written")
+    g.add_argument("--live-port", type=int, default=None, metavar="PORT",
+                   help="port of the live view on 127.0.0.1 (default 8765)")
+
+
+def live_config(args: argparse.Namespace):
+    """The LiveConfig the options ask for, or None; prints where to connect."""
+    from hil.errors import UsageError
+    from hil.recording.live import DEFAULT_PORT, LiveConfig
+
+    if not args.live:
+        if args.live_port is not None:
+            raise UsageError("--live-port: give --live too")
+        return None
+    cfg = LiveConfig(port=DEFAULT_PORT if args.live_port is None else args.live_port).check()
+    if cfg.port:
+        print(f"live view: ws://{cfg.host}:{cfg.port} (Foxglove: Open connection -> "
+              "Foxglove WebSocket)", flush=True)
+    return cfg
