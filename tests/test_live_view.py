@@ -57,7 +57,7 @@ def run_live(tmp_path, argv: list, seconds: float):
             proc.kill()
             proc.wait()
     assert proc.returncode == 0, stderr
-    assert f"live view: ws://127.0.0.1:{port}" in stdout
+    assert f"live view: ws://127.0.0.1:{port}" in stderr
     return got, out
 
 

@@ -134,3 +134,35 @@ def test_monitor_screen_under_tmux(tmp_path):
             tmux.wait_for(r"^EXIT=0$", 30)
         finally:
             tmux.close()
+
+
+@pytest.mark.slow
+@pytest.mark.timeout(180)
+def test_monitor_live_view(tmp_path):
+    from _foxglove_client import collect
+    from test_live_view import free_port
+
+    port = free_port()
+    with SimAmpProcess("slcan", rate_hz=1000.0, time_mode="realtime") as amp:
+        proc = subprocess.Popen(
+            [sys.executable, "-m", "tools.main", "monitor", "--link",
+             _link(amp, tmp_path / "l.toml"), "--identify", "--duration-s", "4", "--json",
+             "--live",
+             "--live-port", str(port)], cwd=ROOT, stdout=subprocess.PIPE,
+            stderr=subprocess.PIPE, text=True)
+        try:
+            got = collect(f"ws://127.0.0.1:{port}", connect_timeout_s=60, timeout_s=60)
+            out, err = proc.communicate(timeout=60)
+        finally:
+            if proc.poll() is None:
+                proc.kill()
+                proc.wait()
+    assert proc.returncode == 0, err
+    assert {"/hil/can/HEARTBEAT", "/hil/can/TELEMETRY", "/hil/monitor"} <= set(got.channels)
+    hbs = got.json("/hil/can/HEARTBEAT")
+    assert hbs and all(h["node"] == 1 and h["state"] == int(DeviceState.DISABLED) for h in hbs)
+    # the heartbeat every 100 ms, the node table at the 4 Hz refresh
+    assert 7 <= got.wall_rate_hz("/hil/can/HEARTBEAT") <= 13
+    assert 2.5 <= got.wall_rate_hz("/hil/monitor") <= 5.5
+    assert got.json("/hil/monitor")[-1]["nodes"][0]["state"] == "DISABLED"
+    assert json.loads(out)["rows"][0]["message"] == "HEARTBEAT"

@@ -15,7 +15,10 @@ def add_live_args(p: argparse.ArgumentParser) -> None:
 
 
 def live_config(args: argparse.Namespace):
-    """The LiveConfig the options ask for, or None; prints where to connect."""
+    """The LiveConfig the options ask for, or None; says on stderr where to connect (stdout
+    stays the command's result, e.g. a --json document)."""
+    import sys
+
     from hil.errors import UsageError
     from hil.recording.live import DEFAULT_PORT, LiveConfig
 
@@ -26,5 +29,5 @@ def live_config(args: argparse.Namespace):
     cfg = LiveConfig(port=DEFAULT_PORT if args.live_port is None else args.live_port).check()
     if cfg.port:
         print(f"live view: ws://{cfg.host}:{cfg.port} (Foxglove: Open connection -> "
-              "Foxglove WebSocket)", flush=True)
+              "Foxglove WebSocket)", file=sys.stderr, flush=True)
     return cfg

@@ -43,6 +43,9 @@ def add_subparser(subparsers) -> None:
                    help="screen refreshes per second (default 4)")
     p.add_argument("--json", action="store_true",
                    help="no live view: print one JSON document of what was seen at the end")
+    from tools.liveargs import add_live_args
+
+    add_live_args(p)
     p.set_defaults(func=run)
 
 
@@ -137,6 +140,9 @@ def run(args: argparse.Namespace) -> int:
         raise UsageError(f"--duration-s must be > 0 and <= 1e6, got {args.duration_s!r}")
     if not 0.1 <= args.refresh_hz <= 60:
         raise UsageError(f"--refresh-hz must be 0.1..60, got {args.refresh_hz!r}")
+    from tools.liveargs import live_config
+
+    live_cfg = live_config(args)
     transport, node = _open_bus(args)
     bus = transport.bus
     where = transport.description
@@ -144,7 +150,15 @@ def run(args: argparse.Namespace) -> int:
     t_start = time.monotonic()
     end = t_start + args.duration_s if args.duration_s else float("inf")
     period = 1.0 / args.refresh_hz
+    server = None
     try:
+        if live_cfg is not None:
+            from hil.jobs.monitor import CAN_TOPIC_PREFIX, TOPIC_MONITOR, frame_message, live_schemas
+            from hil.recording.live import LiveServer
+
+            server = LiveServer(live_cfg, name="hil monitor")
+            for topic, (name, schema) in live_schemas().items():
+                server.add_channel(topic, name, schema)
         if args.identify:
             bus.send(can.Message(arbitration_id=can_id(MessageType.IDENTITY_REQUEST, node),
                                  data=b"", is_extended_id=False))
@@ -162,12 +176,20 @@ def run(args: argparse.Namespace) -> int:
                 while msg is not None:
                     mon.feed(msg.arbitration_id, msg.data, time.monotonic(),
                              is_extended_id=msg.is_extended_id, is_remote=msg.is_remote_frame)
+                    if server is not None and mon.last is not None:
+                        mt, n, fields = mon.last
+                        server.publish(CAN_TOPIC_PREFIX + mt.name, frame_message(n, fields),
+                                       time.time_ns())
                     if time.monotonic() >= next_draw:
                         break
                     msg = bus.recv(0.0)
                 now = time.monotonic()
                 if now >= next_draw:
                     snap = mon.snapshot(now)
+                    if server is not None:
+                        server.publish(TOPIC_MONITOR, json.dumps(
+                            {"nodes": snap["nodes"], "frames": snap["frames"]}).encode(),
+                            time.time_ns())
                     if live is not None:
                         live.update(render(snap, where), refresh=True)
                     next_draw = now + period
@@ -177,6 +199,8 @@ def run(args: argparse.Namespace) -> int:
         pass
     finally:
         transport.close()
+        if server is not None:
+            server.close()
     if args.json:
         print(json.dumps(mon.snapshot(time.monotonic()), indent=2))
     return 0

@@ -73,6 +73,7 @@ class BusMonitor:
         self.foreign: dict[int, tuple[int, bytes]] = {}  # id -> (count, last data)
         self.t0_s: float | None = None
         self.last_t_s = 0.0
+        self.last: tuple[MessageType, int, dict[str, Any]] | None = None  # last decoded
 
     def feed(self, arbitration_id: int, data: bytes, t_s: float, *,
              is_extended_id: bool = False, is_remote: bool = False) -> None:
@@ -80,6 +81,7 @@ class BusMonitor:
             self.t0_s = t_s
         self.last_t_s = t_s
         self.frames += 1
+        self.last = None
         got = None if is_remote else self.decoder.accept(arbitration_id, bytes(data),
                                                          is_extended_id=is_extended_id)
         if got is None:
@@ -97,6 +99,7 @@ class BusMonitor:
         row.count += 1
         row.last_t_s = t_s
         row.fields = fields
+        self.last = (mt, node, fields)
         if node:
             self._node_update(mt, node, fields)
 
@@ -149,3 +152,43 @@ class BusMonitor:
             "foreign": {i: {"count": n, "data": d.hex()} for i, (n, d) in
                         sorted(self.foreign.items())},
         }
+
+
+# ----------------------------------------------------------------- live view
+
+CAN_TOPIC_PREFIX = "/hil/can/"
+TOPIC_MONITOR = "/hil/monitor"
+
+
+def live_schemas() -> dict[str, tuple[str, bytes]]:
+    """Topic -> (schema name, jsonschema bytes) of the monitor's live view: one topic per
+    message type (its fields as the protocol defines them, units in the descriptions),
+    and ``/hil/monitor`` (each node's state, at the screen's refresh rate)."""
+    import json
+
+    out: dict[str, tuple[str, bytes]] = {}
+    for mt, spec in MESSAGES.items():
+        props: dict[str, Any] = {"node": {"type": "integer", "description": "node id"}}
+        for f in spec.fields():
+            kind = "number" if f.kind == "scaled" else "integer"
+            desc = f.doc + (f" (unit: {f.unit})" if f.unit else "")
+            props[f.field_name] = {"type": kind, "description": desc}
+        if spec.has_param_value:
+            props["value"] = {"type": "number",
+                              "description": "parameter value; unit per param_id (PARAMS)"}
+        schema = {"title": f"hil.can.{mt.name}", "type": "object", "description": spec.doc,
+                  "properties": props}
+        out[CAN_TOPIC_PREFIX + mt.name] = (schema["title"], json.dumps(schema).encode())
+    node_schema = {"title": "hil.MonitorNodes", "type": "object",
+                   "properties": {"nodes": {"type": "array", "items": {"type": "object"}},
+                                  "frames": {"type": "integer"}}}
+    out[TOPIC_MONITOR] = (node_schema["title"], json.dumps(node_schema).encode())
+    return out
+
+
+def frame_message(node: int, fields: dict[str, Any]) -> bytes:
+    """One decoded frame as the JSON its live topic carries (enums and flags as numbers)."""
+    import json
+
+    return json.dumps({"node": node, **{k: (int(v) if isinstance(v, enum.Enum) else v)
+                                        for k, v in fields.items()}}).encode()
