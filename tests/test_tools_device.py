@@ -196,7 +196,8 @@ def inproc():
     from hil.sim.inprocess import InProcessAmplifier
 
     with InProcessAmplifier(sample="sponges", rate_hz=RATE) as sim:
-        drv = sim.driver(rate_hz=RATE)
+        # a generous exchange timeout: a loaded CI machine may stall this process for ms
+        drv = sim.driver(rate_hz=RATE, exchange_timeout_s=0.5, telemetry_timeout_s=1.0)
         try:
             yield D.Device(drv, load_link("virtual"), "in-process", sim)
         finally:

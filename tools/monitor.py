@@ -60,9 +60,9 @@ def _open_bus(args):
         link = load_link(resolve_link_path(args.link))
         if link.kind != "can":
             raise UsageError(f"hil monitor reads CAN links; {args.link} is a {link.kind} link")
-        if args.channel is not None:
-            link = link.model_copy(update={"can": link.can.model_copy(
-                update={"channel": args.channel})})
+        from hil.jobs.linkbench import _with_channel
+
+        link = _with_channel(link, args.channel)
         return open_transport(link), link.node_id
     t = CanTransport(1, interface=args.interface, channel=args.channel, bitrate=args.bitrate)
     return t, 0

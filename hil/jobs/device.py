@@ -40,6 +40,7 @@ from firmware_protocol.params import PARAMS, ParamSpec
 from hil.drivers.amplifier import AmplifierDriver
 from hil.drivers.link_config import LinkConfig, load_link, resolve_link_path
 from hil.errors import AmplifierFaultError, DriverError, UsageError
+from hil.jobs.linkbench import _with_channel  # one place for the --channel override
 
 PARAM_BY_NAME: dict[str, ParamSpec] = {p.name: p for p in PARAMS.values()}
 WRITABLE: list[ParamSpec] = [p for p in PARAMS.values() if not p.read_only]
@@ -64,14 +65,6 @@ class Device:
     @property
     def where(self) -> str:
         return f"amplifier node {self.driver.node_id} on {self.label}"
-
-
-def _with_channel(link: LinkConfig, channel: str | None) -> LinkConfig:
-    if channel is None:
-        return link
-    if link.can is not None:
-        return link.model_copy(update={"can": link.can.model_copy(update={"channel": channel})})
-    return link.model_copy(update={"serial": link.serial.model_copy(update={"url": channel})})
 
 
 @contextlib.contextmanager
