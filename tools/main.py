@@ -79,6 +79,22 @@ def split_global_options(argv: list[str]) -> tuple[list[str], dict[str, int | bo
     return rest, opts
 
 
+class _StderrHandler(logging.StreamHandler):
+    """Writes to whatever sys.stderr is when a record is emitted (a test's capture, a
+    redirected stream), not the stream of the moment it was set up."""
+
+    def __init__(self) -> None:
+        super().__init__()
+
+    @property
+    def stream(self):  # type: ignore[override]
+        return sys.stderr
+
+    @stream.setter
+    def stream(self, _value) -> None:
+        pass
+
+
 def configure_logging(verbose: int, debug: bool = False) -> None:
     """Quiet by default (WARNING), INFO with -v, DEBUG with -vv or --debug; on stderr."""
     level = logging.DEBUG if verbose >= 2 or debug else (
@@ -87,7 +103,7 @@ def configure_logging(verbose: int, debug: bool = False) -> None:
     for h in list(root.handlers):
         if getattr(h, "_hil_cli", False):
             root.removeHandler(h)
-    handler = logging.StreamHandler(sys.stderr)
+    handler = _StderrHandler()
     handler._hil_cli = True  # type: ignore[attr-defined]
     handler.setFormatter(logging.Formatter("%(asctime)s %(levelname)s %(name)s: %(message)s"))
     root.addHandler(handler)
