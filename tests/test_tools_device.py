@@ -47,6 +47,16 @@ def sim_link(request, tmp_path_factory):
         yield write_link(amp, tmp_path_factory.mktemp(request.param) / "link.toml")
 
 
+@pytest.fixture(params=["slcan", "socketcand"])
+def fresh_link(request, tmp_path):
+    """A sim-amp of its own: a capture leaves the simulated finger where it coasted to
+    (about -3.7 rad once released, past the supervisor's position limit), so a test that
+    runs a capture after another starts from a fresh amplifier."""
+    with SimAmpProcess(request.param, rate_hz=RATE, time_mode="realtime",
+                       sample="sponges") as amp:
+        yield write_link(amp, tmp_path / "link.toml")
+
+
 def info_json(link, capsys) -> dict:
     capsys.readouterr()
     assert hil("info", "--link", link, "--json") == 0
@@ -115,7 +125,13 @@ def _fault_by_watchdog(link_path: Path) -> None:
     drv = AmplifierDriver.from_link(link_path, rate_hz=RATE)
     try:
         drv.connect()
-        drv.enable()
+        # wherever an earlier run left the finger, no POSITION_LIMIT before the watchdog
+        drv.write_param(ParamId.POSITION_LIMIT_MIN_COUNTS, -10**9)
+        drv.write_param(ParamId.POSITION_LIMIT_MAX_COUNTS, 10**9)
+        try:
+            drv.enable()
+        except AmplifierFaultError:
+            pass  # a stall of this process past the 5 ms watchdog inside enable: the same
         deadline = time.monotonic() + 10.0
         while drv.state != DeviceState.FAULT and time.monotonic() < deadline:
             drv.read_heartbeat(0.2)
@@ -126,7 +142,8 @@ def _fault_by_watchdog(link_path: Path) -> None:
 
 @pytest.mark.slow
 @pytest.mark.timeout(240)
-def test_fault_reset_after_a_watchdog_fault_then_capture_succeeds(sim_link, tmp_path, capsys):
+def test_fault_reset_after_a_watchdog_fault_then_capture_succeeds(fresh_link, tmp_path, capsys):
+    sim_link = fresh_link
     _fault_by_watchdog(sim_link)
     info = info_json(sim_link, capsys)
     assert info["state"] == "FAULT" and info["fault"]["name"] == "WATCHDOG_TIMEOUT"
@@ -151,6 +168,24 @@ def test_fault_reset_after_a_watchdog_fault_then_capture_succeeds(sim_link, tmp_
     # and a second reset finds nothing to clear
     assert hil("fault-reset", "--link", sim_link) == 0
     assert "no latched fault (state DISABLED); nothing sent" in capsys.readouterr().out
+
+
+@pytest.mark.slow
+@pytest.mark.timeout(240)
+def test_clear_faults_flag_clears_a_watchdog_fault_before_the_run(fresh_link, tmp_path, capsys):
+    _fault_by_watchdog(fresh_link)
+    cap = ["capture", "position", "--link", fresh_link, "--rate-hz", RATE, "--duration-s", 1,
+           "--scheduler", SCHED, "--safety", SAFETY, "--watchdog-ms", 500]
+    capsys.readouterr()
+    assert hil(*cap, "--clear-faults", "-o", tmp_path / "b.mcap") == 0
+    out = capsys.readouterr()
+    assert "captured 1000 samples" in out.out and "(stop: completed)" in out.out
+    assert "cleared the amplifier's latched fault WATCHDOG_TIMEOUT before the run" in out.err
+    # the in-process simulated bench has no amplifier to clear
+    assert hil("capture", "position", "--sample", "balloons", "--clear-faults",
+               "-o", tmp_path / "c.mcap") == 2
+    assert "--clear-faults: the in-process simulated bench has no amplifier" in \
+        capsys.readouterr().err
 
 
 @pytest.mark.slow

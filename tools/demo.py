@@ -46,7 +46,7 @@ def add_subparser(sub) -> None:
     p.add_argument("--force", action="store_true", help="overwrite files of an earlier demo in --out")
     p.add_argument("--pace", action="store_true",
                    help="simulated bench: run at wall-clock speed (e.g. to watch it with --live)")
-    from tools.liveargs import add_live_args
+    from tools.runargs import add_live_args
 
     add_live_args(p)
     p.set_defaults(func=run)
@@ -54,7 +54,7 @@ def add_subparser(sub) -> None:
 
 def run(args) -> int:
     t0 = time.perf_counter()
-    from tools.liveargs import live_config
+    from tools.runargs import live_config
 
     kw = {"live": live_config(args), "pace": bool(args.pace)}
     if args.samples is not None:

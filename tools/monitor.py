@@ -43,7 +43,7 @@ def add_subparser(subparsers) -> None:
                    help="screen refreshes per second (default 4)")
     p.add_argument("--json", action="store_true",
                    help="no live view: print one JSON document of what was seen at the end")
-    from tools.liveargs import add_live_args
+    from tools.runargs import add_live_args
 
     add_live_args(p)
     p.set_defaults(func=run)
@@ -140,7 +140,7 @@ def run(args: argparse.Namespace) -> int:
         raise UsageError(f"--duration-s must be > 0 and <= 1e6, got {args.duration_s!r}")
     if not 0.1 <= args.refresh_hz <= 60:
         raise UsageError(f"--refresh-hz must be 0.1..60, got {args.refresh_hz!r}")
-    from tools.liveargs import live_config
+    from tools.runargs import live_config
 
     live_cfg = live_config(args)
     transport, node = _open_bus(args)

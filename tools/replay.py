@@ -35,9 +35,12 @@ def add_subparser(subparsers) -> None:
     p.add_argument("--force", action="store_true", help="overwrite an existing output file")
     p.add_argument("--bus-log", type=Path, metavar="FILE",
                    help="also log the raw CAN frames (python-can .asc or .blf; links only)")
-    from tools.liveargs import add_live_args
+    from tools.runargs import add_live_args
 
     add_live_args(p)
+    from tools.runargs import add_clear_faults_arg
+
+    add_clear_faults_arg(p)
     add_bench_args(p, duration=False)
     p.set_defaults(func=run)
 
@@ -51,9 +54,10 @@ def run(args: argparse.Namespace) -> int:
     jf = job_file(args)
     spec = bench_spec(args, jf)
     spec.bus_log = args.bus_log
-    from tools.liveargs import live_config
+    from tools.runargs import live_config
 
     spec.live = live_config(args)
+    spec.clear_faults = args.clear_faults
     if len(args.demos) > 2:
         raise UsageError(f"replay takes one demonstration (MRS) or two (adaptive), "
                          f"got {len(args.demos)}")

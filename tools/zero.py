@@ -24,6 +24,9 @@ def add_subparser(subparsers) -> None:
         description="Close under position control at a slow speed until the RFOB force "
                     "exceeds a small threshold; the position there becomes x = 0.",
         epilog=EPILOG, formatter_class=argparse.RawDescriptionHelpFormatter)
+    from tools.runargs import add_clear_faults_arg
+
+    add_clear_faults_arg(p)
     add_bench_args(p, duration=False, zero_flag=False)
     p.set_defaults(func=run)
 
@@ -34,6 +37,7 @@ def run(args: argparse.Namespace) -> int:
 
     jf = job_file(args)
     spec = bench_spec(args, jf)
+    spec.clear_faults = args.clear_faults
     rate, _ = rate_duration(args, jf)
     res = zero(spec, zero_settings(args, jf, always=True), rate_hz=rate)
     print(f"contact at {res.offset_rad:.5f} rad (raw joint position), RFOB force "

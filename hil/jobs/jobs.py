@@ -59,6 +59,7 @@ class BenchSpec:
     channel: str | None = None      # overrides the link's CAN channel / serial URL
     watchdog_ms: float | None = None  # sets the amplifier's command watchdog (links only)
     live: LiveConfig | None = None  # a Foxglove WebSocket live view, from the file's writer
+    clear_faults: bool = False  # FAULT_RESET a latched amplifier fault first (links only)
 
     @property
     def simulated_direct(self) -> bool:
@@ -117,6 +118,9 @@ def _open_bench(spec: BenchSpec, rate_hz: float) -> tuple[SimDirectBench, dict]:
         if spec.bus_log is not None:
             raise UsageError("--bus-log: the in-process simulated bench has no bus; give a "
                              "--link (e.g. virtual) to log CAN frames")
+        if spec.clear_faults:
+            raise UsageError("--clear-faults: the in-process simulated bench has no amplifier; "
+                             "give a --link too")
         if spec.channel is not None or spec.watchdog_ms is not None:
             raise UsageError("--channel/--watchdog-ms: the in-process simulated bench has no "
                              "link and no amplifier; give a --link too")

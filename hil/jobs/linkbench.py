@@ -12,14 +12,16 @@ link the amplifier is whatever answers on it (the real one, or ``hil sim-amp``).
 
 from __future__ import annotations
 
+import logging
 from pathlib import Path
 
 import numpy as np
 
+from firmware_protocol.enums import DeviceState, FaultCode
 from firmware_protocol.params import ParamId
 from hil.drivers.amplifier import AmplifierDriver, Telemetry
 from hil.drivers.link_config import load_link, resolve_link_path
-from hil.errors import HilError, SafetyTripError, UsageError
+from hil.errors import AmplifierFaultError, DriverError, HilError, SafetyTripError, UsageError
 from hil.jobs.simbench import ContactSearch, ZeroResult, ZeroSettings
 from hil.recording.buslog import BusLogger, LoggingBus
 from hil.runtime import records as R
@@ -28,6 +30,8 @@ from hil.runtime.realtime import RealtimeSession
 from hil.runtime.run import BenchRun
 from hil.runtime.scheduler import STOP_OVERRUN, Scheduler
 from hil.runtime.supervisor import Supervisor
+
+log = logging.getLogger(__name__)
 
 
 class ZeroedTelemetry:
@@ -121,10 +125,30 @@ class LinkBench:
         drv = self.driver
         if drv.identity is None:
             drv.connect()
+            if getattr(self.spec, "clear_faults", False):
+                self._clear_faults()
             if self.spec.watchdog_ms is not None:
                 got = drv.write_param(ParamId.WATCHDOG_TIMEOUT_US,
                                       round(self.spec.watchdog_ms * 1e3))
                 self.watchdog_ms = got / 1e3
+
+    def _clear_faults(self) -> None:
+        """--clear-faults: FAULT_RESET if the amplifier holds a latched fault (what ``hil
+        fault-reset`` does), refused like it while the cause persists."""
+        drv = self.driver
+        if drv.state != DeviceState.FAULT:
+            return
+        try:
+            name = FaultCode(drv.fault_code).name
+        except ValueError:
+            name = f"code {drv.fault_code}"
+        try:
+            drv.fault_reset()
+        except AmplifierFaultError as exc:
+            raise DriverError(f"--clear-faults: the amplifier kept its latched fault {name}, "
+                              f"its cause persists: {exc}") from None
+        log.warning("cleared the amplifier's latched fault %s before the run (--clear-faults)",
+                    name)
 
     def zero(self, settings: ZeroSettings, gains) -> ZeroResult:
         """Close slowly until contact, paced by the runtime's scheduler under the same

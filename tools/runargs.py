@@ -1,4 +1,5 @@
-"""``--live``: a Foxglove WebSocket live view of the run (capture, replay, demo)."""
+"""Run options of capture, replay, zero, demo and monitor that are not about the bench:
+``--live`` (a Foxglove WebSocket live view) and ``--clear-faults``."""
 
 from __future__ import annotations
 
@@ -31,3 +32,9 @@ def live_config(args: argparse.Namespace):
         print(f"live view: ws://{cfg.host}:{cfg.port} (Foxglove: Open connection -> "
               "Foxglove WebSocket)", file=sys.stderr, flush=True)
     return cfg
+
+
+def add_clear_faults_arg(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--clear-faults", action="store_true",
+                   help="links: clear the amplifier's latched fault before the run, as 'hil "
+                        "fault-reset' does (refused while its cause persists)")
