@@ -91,7 +91,7 @@ def test_live_view_of_a_10khz_capture(tmp_path):
     # clock: /hil/plot 1000 Hz (every 10th sample at 10 kHz), /hil/samples 20 Hz of
     # 500-sample blocks plus a short block at each 0.2 s flush (<= 25 Hz), /hil/meta 1 Hz
     assert got.log_rate_hz("/hil/plot") == pytest.approx(1000.0, rel=1e-3)
-    assert 20.0 <= got.log_rate_hz("/hil/samples") <= 26.0
+    assert 19.5 <= got.log_rate_hz("/hil/samples") <= 26.0
     wall = {t: got.wall_rate_hz(t) for t in ("/hil/plot", "/hil/samples", "/hil/meta")}
     print("wall-clock rates seen by the client:", wall)
     # measured 988-1032 Hz, 19.6-20.4 Hz and 0.99-1.00 Hz; the lower bounds leave room

@@ -16,6 +16,7 @@ from firmware_protocol.enums import DeviceState, FaultCode, ParamId
 from hil.drivers.amplifier import AmplifierDriver
 from hil.errors import AmplifierFaultError, UsageError
 from hil.jobs import device as D
+from hil.jobs import params as P
 from hil.runtime.simamp import SimAmpProcess
 from tools.main import main
 
@@ -41,18 +42,18 @@ def write_link(amp: SimAmpProcess, path: Path) -> Path:
 
 @pytest.fixture(scope="module", params=["slcan", "socketcand"])
 def sim_link(request, tmp_path_factory):
-    # realtime: the plant runs on the wall clock, like the real amplifier (watchdog too)
-    with SimAmpProcess(request.param, rate_hz=RATE, time_mode="realtime",
+    # lockstep: the plant moves one period per command, so a loaded machine changes only
+    # the timing, not the physics (the watchdog and the heartbeat run on the wall clock)
+    with SimAmpProcess(request.param, rate_hz=RATE, time_mode="lockstep",
                        sample="sponges") as amp:
         yield write_link(amp, tmp_path_factory.mktemp(request.param) / "link.toml")
 
 
 @pytest.fixture(params=["slcan", "socketcand"])
 def fresh_link(request, tmp_path):
-    """A sim-amp of its own: a capture leaves the simulated finger where it coasted to
-    (about -3.7 rad once released, past the supervisor's position limit), so a test that
-    runs a capture after another starts from a fresh amplifier."""
-    with SimAmpProcess(request.param, rate_hz=RATE, time_mode="realtime",
+    """A sim-amp of its own (lockstep, as above): a test that runs a capture starts from
+    the finger at rest, wherever an earlier test's run left it."""
+    with SimAmpProcess(request.param, rate_hz=RATE, time_mode="lockstep",
                        sample="sponges") as amp:
         yield write_link(amp, tmp_path / "link.toml")
 
@@ -79,7 +80,7 @@ def test_info_over_a_separate_process(sim_link, capsys):
     # 50 IDENTITY round trips, none lost (a loopback link to a process of this machine)
     assert h["requests"] == 50 and h["answered"] == 50 and h["lost"] == 0, h
     assert 0 < h["rtt_median_ms"] <= h["rtt_max_ms"] < 500, h
-    assert set(info["params"]) == {p.name for p in D.PARAMS.values()}
+    assert set(info["params"]) == {p.name for p in P.PARAMS.values()}
     assert hil("info", "--link", sim_link) == 0
     out = capsys.readouterr().out
     assert "state: DISABLED" in out and "latched fault: none" in out and "50/50" in out
@@ -199,8 +200,9 @@ def test_fault_reset_refused_while_the_cause_persists(sim_link, capsys):
         count = drv.telemetry.encoder_count  # where the finger rests now
     finally:
         drv.close()
+    # a 1 s watchdog: a stall of this process must not trip WATCHDOG_TIMEOUT first
     assert hil("params", "set", f"position_limit_min_counts={count + 2000}",
-               "--link", sim_link) == 0
+               "watchdog_timeout_us=1000000", "--link", sim_link) == 0
     drv = AmplifierDriver.from_link(sim_link, rate_hz=RATE)
     try:
         drv.connect()
@@ -240,17 +242,17 @@ def inproc():
 
 
 def test_params_round_trip_in_process(inproc):
-    dump = D.dump_params(inproc)
+    dump = P.dump_params(inproc)
     assert dump["params"]["watchdog_timeout_us"] == 5000
-    text = D.dump_toml(dump)
+    text = P.dump_toml(dump)
     assert tomllib.loads(text) == dump  # the TOML holds exactly the values read
-    got = D.set_params(inproc, {"torque_limit_nm": "0.25", "telemetry_divider": 2})
+    got = P.set_params(inproc, {"torque_limit_nm": "0.25", "telemetry_divider": 2})
     assert got == {"torque_limit_nm": 0.25, "telemetry_divider": 2}
     assert inproc.sim.amp.params[ParamId.TORQUE_LIMIT_NM] == 0.25  # the amplifier holds it
-    out = D.restore_params(inproc, tomllib.loads(text))
+    out = P.restore_params(inproc, tomllib.loads(text))
     assert out.written == {"torque_limit_nm": dump["params"]["torque_limit_nm"],
                            "telemetry_divider": 1}
-    assert D.dump_params(inproc)["params"] == dump["params"]
+    assert P.dump_params(inproc)["params"] == dump["params"]
 
 
 def test_params_refused_while_enabled_in_process(inproc):
@@ -259,10 +261,10 @@ def test_params_refused_while_enabled_in_process(inproc):
     drv.connect()
     drv.enable()
     with pytest.raises(UsageError, match="is ENABLED .* parameters are written only while"):
-        D.set_params(inproc, {"torque_limit_nm": 0.5})
+        P.set_params(inproc, {"torque_limit_nm": 0.5})
     assert inproc.sim.amp.params[ParamId.TORQUE_LIMIT_NM] != 0.5
     drv.disable()
-    assert D.set_params(inproc, {"torque_limit_nm": 0.5}) == {"torque_limit_nm": 0.5}
+    assert P.set_params(inproc, {"torque_limit_nm": 0.5}) == {"torque_limit_nm": 0.5}
 
 
 def test_fault_reset_after_a_watchdog_fault_in_process(inproc):

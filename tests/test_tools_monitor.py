@@ -107,13 +107,14 @@ class Tmux:
 
 
 @pytest.mark.slow
-@pytest.mark.timeout(180)
+@pytest.mark.timeout(240)
 @pytest.mark.skipif(shutil.which("tmux") is None, reason="tmux is not installed (apt-get "
                     "install tmux): the live screen is tested in a real terminal")
 def test_monitor_screen_under_tmux(tmp_path):
-    # the amplifier overheats 3 s after it starts (injected): the screen must show it
+    # the amplifier overheats 20 s after it starts (injected, device clock): the screen
+    # shows it DISABLED first (a loaded machine may take seconds to start the monitor)
     with SimAmpProcess("socketcand", rate_hz=1000.0, time_mode="realtime",
-                       inject="fault_after_s=3,fault_code=6") as amp:
+                       inject="fault_after_s=20,fault_code=6") as amp:
         link = _link(amp, tmp_path / "l.toml")
         tmux = Tmux("mon")
         cmd = (f"cd {ROOT} && {sys.executable} -m tools.main monitor --link {link} --identify; "

@@ -89,7 +89,7 @@ def num(v) -> str:
 
 
 def _get(args: argparse.Namespace) -> int:
-    from hil.jobs.device import read_params, spec_named
+    from hil.jobs.params import read_params, spec_named
 
     for n in args.names:
         spec_named(n)  # a misspelt name is refused before the link opens
@@ -106,7 +106,7 @@ def _get(args: argparse.Namespace) -> int:
 
 def _parse_assignments(items: list[str]) -> dict[str, str]:
     from hil.errors import UsageError
-    from hil.jobs.device import check_value, spec_named
+    from hil.jobs.params import check_value, spec_named
 
     out = {}
     for item in items:
@@ -119,7 +119,7 @@ def _parse_assignments(items: list[str]) -> dict[str, str]:
 
 
 def _set(args: argparse.Namespace) -> int:
-    from hil.jobs.device import set_params
+    from hil.jobs.params import set_params
 
     values = _parse_assignments(args.assignments)
     with open_from_args(args) as dev:
@@ -131,7 +131,7 @@ def _set(args: argparse.Namespace) -> int:
 
 def _dump(args: argparse.Namespace) -> int:
     from hil.errors import UsageError
-    from hil.jobs.device import dump_params, dump_toml
+    from hil.jobs.params import dump_params, dump_toml
 
     if args.output is not None and args.output.exists() and not args.force:
         raise UsageError(f"{args.output} already exists; pass --force to overwrite it")
@@ -149,7 +149,7 @@ def _dump(args: argparse.Namespace) -> int:
 
 
 def _restore(args: argparse.Namespace) -> int:
-    from hil.jobs.device import dump_params, load_dump, restore_params
+    from hil.jobs.params import dump_params, load_dump, restore_params
 
     doc = load_dump(args.file)
     with open_from_args(args) as dev:
