@@ -1,8 +1,9 @@
 """The operator's device commands: open a link, identity and status, fault reset.
 
 What ``hil info`` and ``hil fault-reset`` call, and what hil.jobs.params builds on (the
-tools only parse and print). Each opens one link, talks to the amplifier without enabling it, and leaves its
-state as it found it (``fault-reset`` aside, which is its purpose)::
+tools only parse and print). Each opens one link, talks to the amplifier without
+enabling it, and leaves its state as it found it (``fault-reset`` aside, which is its
+purpose)::
 
     with open_device("socketcand", channel=None) as dev:
         info = device_info(dev)                  # identity, state, fault, params, link health
