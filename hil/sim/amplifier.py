@@ -31,6 +31,7 @@ that has stopped, whatever the time mode.
 
 from __future__ import annotations
 
+import copy
 import logging
 import math
 import time
@@ -100,6 +101,13 @@ class Plant(Protocol):
 
 
 Outgoing = tuple[MessageType, bytes, bool]  # (type, payload, corrupted)
+
+
+def _warm_up(plant: Plant) -> None:
+    """Step a copy of the plant once, so its compiled step is loaded now: on a cold numba
+    cache that takes seconds, and on the first enabled command it stalled the amplifier
+    past its own watchdog (a 2.3 s WATCHDOG_TIMEOUT at tick 1 over the virtual link)."""
+    copy.deepcopy(plant).step(0.0)
 
 
 class SimulatedAmplifier:
@@ -177,6 +185,7 @@ class SimulatedAmplifier:
             MessageType.PARAM_WRITE: self._on_param_write,
             MessageType.IDENTITY_REQUEST: self._on_identity_request,
         }
+        _warm_up(plant)
 
     def _apply_params(self) -> None:
         p = self.params
