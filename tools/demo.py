@@ -48,12 +48,19 @@ def add_subparser(sub) -> None:
     p.add_argument("--cycle", action="store_true",
                    help="grasp cycles: open, close, eq. (19)/(20) in contact, open again (5 grasps in 10 s); "
                         "MRS replays only (docs/transitions.md)")
+    p.add_argument("--pace", action="store_true",
+                   help="simulated bench: run at wall-clock speed (e.g. to watch it with --live)")
+    from tools.runargs import add_live_args
+
+    add_live_args(p)
     p.set_defaults(func=run)
 
 
 def run(args) -> int:
     t0 = time.perf_counter()
-    kw = {}
+    from tools.runargs import live_config
+
+    kw = {"live": live_config(args), "pace": bool(args.pace)}
     if args.samples is not None:
         kw["samples_path"] = args.samples
     samples = load_samples(args.samples)

@@ -31,6 +31,8 @@ that has stopped, whatever the time mode.
 
 from __future__ import annotations
 
+import copy
+import logging
 import math
 import time
 from collections import deque
@@ -83,6 +85,8 @@ _encode_heartbeat = ENCODERS[MessageType.HEARTBEAT]
 _encode_fault_report = ENCODERS[MessageType.FAULT_REPORT]
 _encode_identity = ENCODERS[MessageType.IDENTITY]
 
+log = logging.getLogger(__name__)
+
 
 class Plant(Protocol):
     """What the amplifier needs of the plant (hil.sim.plant.SimulatedGripper)."""
@@ -97,6 +101,13 @@ class Plant(Protocol):
 
 
 Outgoing = tuple[MessageType, bytes, bool]  # (type, payload, corrupted)
+
+
+def _warm_up(plant: Plant) -> None:
+    """Step a copy of the plant once, so its compiled step is loaded now: on a cold numba
+    cache that takes seconds, and on the first enabled command it stalled the amplifier
+    past its own watchdog (a 2.3 s WATCHDOG_TIMEOUT at tick 1 over the virtual link)."""
+    copy.deepcopy(plant).step(0.0)
 
 
 def initial_params(cfg: AmplifierConfig, protocol_major: int = PROTOCOL_VERSION_MAJOR,
@@ -180,6 +191,7 @@ class SimulatedAmplifier:
             MessageType.PARAM_WRITE: self._on_param_write,
             MessageType.IDENTITY_REQUEST: self._on_identity_request,
         }
+        _warm_up(plant)
 
     def _apply_params(self) -> None:
         p = self.params
@@ -300,6 +312,7 @@ class SimulatedAmplifier:
         active = self.fault_code if self.state == DeviceState.FAULT and not (
             self._fault_cleared()) else FaultCode.NONE
         after = next_state(before, cmd, fault_active=active)
+        log.info("simulated amplifier: %s in %s -> %s", cmd.name, before.name, after.name)
         if cmd == StateCommand.QUICK_STOP:
             self.quick_stopped = True
         if after == DeviceState.ENABLED and before != DeviceState.ENABLED:
@@ -416,6 +429,7 @@ class SimulatedAmplifier:
         self.state = DeviceState.FAULT
         self.fault_code = code
         self._not_enabled_reported = False
+        log.warning("simulated amplifier: fault %s (detail %d)", code.name, detail)
         self._report(code, detail)
 
     def _warn(self, code: FaultCode, detail: int) -> None:
