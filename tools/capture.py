@@ -35,6 +35,12 @@ def add_subparser(subparsers) -> None:
                         "(simulated bench only; docs/transitions.md)")
     p.add_argument("--bus-log", type=Path, metavar="FILE",
                    help="also log the raw CAN frames (python-can .asc or .blf; links only)")
+    from tools.runargs import add_live_args
+
+    add_live_args(p)
+    from tools.runargs import add_clear_faults_arg
+
+    add_clear_faults_arg(p)
     add_bench_args(p)
     p.set_defaults(func=run)
 
@@ -46,6 +52,10 @@ def run(args: argparse.Namespace) -> int:
     jf = job_file(args)
     spec = bench_spec(args, jf)
     spec.bus_log = args.bus_log
+    from tools.runargs import live_config
+
+    spec.live = live_config(args)
+    spec.clear_faults = args.clear_faults
     rate, duration = rate_duration(args, jf)
     from hil.control.commands import GraspCycle
 
@@ -66,6 +76,12 @@ def _print_outcome(verb: str, out) -> None:
         line += (f"; RMSE {s['quantity']} {s['rmse_measured']:.5f} {s['unit']}"
                  + (f" (truth {s['rmse_true']:.5f})" if "rmse_true" in s else ""))
     print(line)
+    if "link_health" in s:
+        from hil.recording.analysis import link_health_text
+
+        print(link_health_text(s["link_health"]))
     detail = s.get("stop_detail")
     if out.stop_reason != "completed" and detail:
         print(f"stopped: {detail}")
+    if out.stop_reason == "amplifier_fault":
+        print("clear the latched fault with 'hil fault-reset --link L' once its cause is gone")

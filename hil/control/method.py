@@ -10,7 +10,8 @@ One tick, given the measured joint position:
    response for MRS (eq. 6), or the alpha blend of two demonstrations,
    eqs. (10)-(18); FORCE_HANDOVER (force demonstrations that let go) moves the
    law's weights between position and force control at contact and release
-   (hil.control.handover);
+   (hil.control.handover); then both commands are slewed at the safety's command
+   rate limits (:func:`hil.safety.rate.limit_command_rates`);
 6. the control law, eqs. (2)-(6), plus the multisine excitation, eqs. (8)-(9).
 
 All state lives in preallocated numpy records; the tick is compiled with numba.
@@ -26,7 +27,7 @@ import enum
 import numpy as np
 from numba import njit
 
-from hil.adaptation.alpha import alpha_step, make_alpha
+from hil.adaptation.alpha import METHOD_ROBUST, blend_alpha, make_alpha
 from hil.adaptation.demonstration import Demonstration, check_pair
 from hil.control.config import GainsConfig
 from hil.control.excitation import ExcitationBuffers, excitation_step
@@ -36,6 +37,8 @@ from hil.control.law import force_reference_nm
 from hil.control.observers import make_observer, observer_step
 from hil.errors import UsageError
 from hil.estimation.impedance import STATUS_OK, EstimatorBuffers, estimator_step
+from hil.safety.config import LimitsConfig
+from hil.safety.rate import RATE_FIELDS, limit_command_rates, set_command_rate_limits
 
 
 class ControlMode(enum.IntEnum):
@@ -59,6 +62,7 @@ OUT_DTYPE = np.dtype(
         ("v_rad_s", "f8"),
         ("a_rad_s2", "f8"),
         ("alpha_a", "f8"),
+        ("alpha_state", "f8"),
         ("den", "f8"),
         ("est_m", "f8"),
         ("est_d", "f8"),
@@ -75,7 +79,7 @@ OUT_DTYPE = np.dtype(
 OUT_UNITS = {
     "t_s": "s", "x_meas_rad": "rad", "x_cmd_rad": "rad", "f_cmd_nm": "N m", "x_fb_rad": "rad",
     "f_fb_nm": "N m", "f_rfob_nm": "N m", "f_dis_nm": "N m", "v_rad_s": "rad/s",
-    "a_rad_s2": "rad/s^2", "alpha_a": "1", "den": "N m", "est_m": "kg m^2",
+    "a_rad_s2": "rad/s^2", "alpha_a": "1", "alpha_state": "enum", "den": "N m", "est_m": "kg m^2",
     "est_d": "N m s/rad", "est_k": "N m/rad", "est_h": "N m", "est_ok": "bool",
     "est_status": "enum", "noise_nm": "N m", "tau_ref_nm": "N m", "w_for": "1",
 }
@@ -94,6 +98,7 @@ CTRL_DTYPE = np.dtype(
         ("tick", "i8"),
     ]
     + HANDOVER_FIELDS
+    + RATE_FIELDS  # the command rate limiter's limits and state (hil.safety.rate)
 )
 
 # Command table columns: 0-3 demonstration A (x, x', x'', f) or the position (0) and
@@ -133,7 +138,7 @@ def controller_tick(
     e = est[0]
     alpha = 1.0
     if r.mode == 3:  # ADAPTIVE: blend A (cols 0-3) and B (cols 4-7), eqs. (10)-(18)
-        alpha = alpha_step(
+        alpha = blend_alpha(
             al, e.have_estimate, e.m, e.d, e.k, e.h,
             table[k, 0], table[k, 1], table[k, 2], table[k, 3],
             table[k, 4], table[k, 5], table[k, 6], table[k, 7],
@@ -141,6 +146,8 @@ def controller_tick(
         beta = 1.0 - alpha
         x_cmd = alpha * table[k, 0] + beta * table[k, 4]
         f_cmd = alpha * table[k, 3] + beta * table[k, 7]
+        if al[0].method == METHOD_ROBUST and f_cmd < 0.0:  # a grasp never pulls (hil.adaptation.alpha)
+            f_cmd = 0.0
     else:
         x_cmd = table[k, 0]
         f_cmd = table[k, 3]
@@ -148,6 +155,8 @@ def controller_tick(
     w_for = r.w_for
     if r.mode == 4:  # FORCE_HANDOVER: weights and commands per tick from contact and intent
         w_pos, w_for, x_cmd, f_cmd = handover_step(r, table[k, 8], x_cmd, f_cmd, x_fb, f_fb)
+    # command rate limits (hil.safety.rate): no command steps faster than the safety allows
+    x_cmd, f_cmd = limit_command_rates(c, x_meas_rad, x_cmd, f_cmd)
     e_pos = x_cmd - x_fb
     if k == 0:
         err[0].u_prev = e_pos
@@ -169,6 +178,7 @@ def controller_tick(
     o.v_rad_s = v
     o.a_rad_s2 = a
     o.alpha_a = alpha
+    o.alpha_state = al[0].fallback
     o.den = al[0].den
     o.est_m = e.m
     o.est_d = e.d
@@ -189,6 +199,9 @@ class Controller:
     ``force_cmd_nm`` (FORCE), ``demo_a`` (MRS), ``demo_a`` and ``demo_b`` (ADAPTIVE),
     ``position_cmd_rad``, ``force_cmd_nm`` and ``grasp_intent`` (FORCE_HANDOVER,
     e.g. from hil.control.commands.force_cycle_commands).
+    ``limits`` gives the command rate limits (default: :class:`LimitsConfig`'s, the same
+    as ``configs/safety.toml``'s); the bench runtime writes the run's own with
+    :func:`hil.safety.rate.set_command_rate_limits`.
     """
 
     def __init__(
@@ -202,7 +215,10 @@ class Controller:
         demo_a: Demonstration | None = None,
         demo_b: Demonstration | None = None,
         grasp_intent: np.ndarray | None = None,
+        limits: LimitsConfig | None = None,
     ):
+        """``limits``: the safety range the robust alpha keeps a blended position in, and
+        the command rate limits (default: the defaults of configs/safety.toml's [limits])."""
         gains.check_rate(rate_hz)
         mode = ControlMode(mode)
         self.gains = gains
@@ -223,6 +239,9 @@ class Controller:
         c["k_for"] = gains.force.k_for
         c["period_s"] = period_s
         init_handover(c, gains.handover, period_s)
+        lim = limits if limits is not None else LimitsConfig()
+        # command rate limits: configs/safety.toml's defaults unless the run's are given
+        set_command_rate_limits(self.ctrl, lim)
         self.vel = make_pseudodiff(g, period_s)
         self.acc = make_pseudodiff(g, period_s)
         self.err = make_pseudodiff(g, period_s)
@@ -244,7 +263,12 @@ class Controller:
         )
         self.estimator = EstimatorBuffers(g, gains.estimator.window_s, period_s, gains.estimator.min_relative_pivot)
         ad = gains.adaptation
-        self.alpha = make_alpha(ad.den_min, ad.alpha_min, ad.alpha_max)
+        self.alpha = make_alpha(
+            ad.den_min, ad.alpha_min, ad.alpha_max, method=ad.method, period_s=period_s,
+            den_rel_min=ad.den_rel_min, force_floor_nm=ad.force_floor_nm, window_s=ad.window_s,
+            max_rate_per_ms=ad.max_rate_per_ms, prior_alpha=ad.prior_alpha, position_min_rad=lim.position_min_rad,
+            position_max_rad=lim.position_max_rad,
+        )
         self.out = np.zeros(1, OUT_DTYPE)
         self._tick = 0
         self._args = (

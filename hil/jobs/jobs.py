@@ -30,8 +30,9 @@ from hil.errors import RecordingError, UsageError
 from hil.jobs.jobwriter import JobWriter
 from hil.jobs.progress import LiveProgress
 from hil.jobs.simbench import SimDirectBench, ZeroResult, ZeroSettings
-from hil.recording.analysis import recording_quantity, rmse_summary
+from hil.recording.analysis import link_health, recording_quantity, rmse_summary
 from hil.recording.demo import IdenticalDemonstrationsWarning, check_replay_pair, to_demonstration
+from hil.recording.live import LiveConfig
 from hil.recording.reader import Recording, read_recording
 from hil.recording.units import infer_units
 from hil.runtime.config import load_safety_config
@@ -63,6 +64,8 @@ class BenchSpec:
     bus_log: Path | None = None
     channel: str | None = None      # overrides the link's CAN channel / serial URL
     watchdog_ms: float | None = None  # sets the amplifier's command watchdog (links only)
+    live: LiveConfig | None = None  # a Foxglove WebSocket live view, from the file's writer
+    clear_faults: bool = False  # FAULT_RESET a latched amplifier fault first (links only)
 
     @property
     def simulated_direct(self) -> bool:
@@ -105,8 +108,8 @@ def _open_sim(spec: BenchSpec, rate_hz: float, cycle: GraspCycle | None = None) 
                          + ", ".join(sorted(samples)) + ")")
     cfg = load_plant_config(spec.motor_path)
     if spec.gap_rad is not None:
-        if spec.gap_rad < 0:
-            raise UsageError(f"--gap-rad must be >= 0, got {spec.gap_rad:g}")
+        if not 0.0 <= spec.gap_rad <= 3.0:   # the job file's [job] gap_rad bound
+            raise UsageError(f"--gap-rad: must be >= 0 and <= 3, got {spec.gap_rad:g}")
         cfg = cfg.model_copy(update={"plant": cfg.plant.model_copy(
             update={"contact_gap_rad": float(spec.gap_rad)})})
     if cycle is not None:
@@ -131,6 +134,9 @@ def _open_bench(spec: BenchSpec, rate_hz: float, cycle: GraspCycle | None = None
         if spec.bus_log is not None:
             raise UsageError("--bus-log: the in-process simulated bench has no bus; give a "
                              "--link (e.g. virtual) to log CAN frames")
+        if spec.clear_faults:
+            raise UsageError("--clear-faults: the in-process simulated bench has no amplifier; "
+                             "give a --link too")
         if spec.channel is not None or spec.watchdog_ms is not None:
             raise UsageError("--channel/--watchdog-ms: the in-process simulated bench has no "
                              "link and no amplifier; give a --link too")
@@ -194,6 +200,7 @@ def _run(bench, ctrl: Controller, writer: JobWriter, spec: BenchSpec, quantity: 
         summary["runtime"] = {"rmse_position_rad": rr.rmse_position_rad,
                               "rmse_force_nm": rr.rmse_force_nm, "overruns": rr.overruns,
                               "dropped": rr.dropped}
+        summary["link_health"] = link_health(rr.summary())
     else:
         writer.close(reason, summary)
     return reason, summary, len(log)
@@ -209,7 +216,7 @@ def zero(spec: BenchSpec, settings: ZeroSettings, *, rate_hz: float = 2000.0) ->
     """Run the contact-zeroing routine alone (prints nothing; the tool reports)."""
     bench, _ = _open_bench(spec, rate_hz)
     try:
-        return bench.zero(settings, _gains(spec))
+        return bench.zero(settings, _gains(spec), load_safety_config(spec.safety_path))
     finally:
         close = getattr(bench, "close", None)
         if close:
@@ -273,7 +280,8 @@ def capture(out: str | Path, *, mode: str, spec: BenchSpec, rate_hz: float = 200
     limit = _force_limit_nm(spec)
     bench, config = _open_bench(spec, rate_hz, cycle)
     try:
-        z = bench.zero(zero_settings, gains) if zero_settings is not None else None
+        z = (bench.zero(zero_settings, gains, load_safety_config(spec.safety_path))
+             if zero_settings is not None else None)
         meta = _metadata(spec, gains, rate_hz, mode, bench, config, {
             "command": command,
             "duration_s": float(duration_s),
@@ -282,7 +290,7 @@ def capture(out: str | Path, *, mode: str, spec: BenchSpec, rate_hz: float = 200
         })
         writer = JobWriter(out, kind="demonstration", metadata=meta, channels=bench.dtype,
                            units=_units(bench.dtype), reference_position_rad=ref_x,
-                           reference_force_nm=ref_f, force=force,
+                           reference_force_nm=ref_f, force=force, live=spec.live,
                            progress=LiveProgress(label=f"capture {mode} on {spec.sample}",
                                                  duration_s=duration_s, rate_hz=rate_hz,
                                                  force_limit_nm=limit, enabled=progress))
@@ -361,7 +369,8 @@ def replay(out: str | Path, demo_paths: list[str | Path], *, spec: BenchSpec,
                          "cycle starts open short of it")
     bench, config = _open_bench(spec, rate_hz, cycle)
     try:
-        z = bench.zero(zero_settings, gains) if zero_settings is not None else None
+        z = (bench.zero(zero_settings, gains, load_safety_config(spec.safety_path))
+             if zero_settings is not None else None)
         meta = _metadata(spec, gains, rate_hz, method, bench, config, {
             "cycle": None if cycle is None else _cycle_meta(cycle),
             "demo_mode": demos[0].mode,
@@ -376,7 +385,7 @@ def replay(out: str | Path, demo_paths: list[str | Path], *, spec: BenchSpec,
         })
         writer = JobWriter(out, kind="run", metadata=meta, channels=bench.dtype,
                            units=_units(bench.dtype), reference_position_rad=ref_x,
-                           reference_force_nm=ref_f, force=force,
+                           reference_force_nm=ref_f, force=force, live=spec.live,
                            progress=LiveProgress(label=f"replay {method} on {spec.sample}",
                                                  duration_s=demos[0].duration_s,
                                                  rate_hz=rate_hz, force_limit_nm=limit,
