@@ -249,17 +249,21 @@ def test_blended_commands_are_eqs_10_and_13_with_each_ticks_alpha():
     tick by tick, from the demonstrations' own arrays and the alpha the tick logged."""
     from _runtime_helpers import RATE, adaptive_controller, position_demos
 
+    from hil.adaptation.alpha import METHOD_ROBUST
     from hil.experiments.trial import run_direct
     from hil.sim.inprocess import make_gripper
 
     demo_a, demo_b = position_demos()
-    log = run_direct(adaptive_controller(), make_gripper("sponges", RATE, seed=0)).log
+    ctrl = adaptive_controller()
+    log = run_direct(ctrl, make_gripper("sponges", RATE, seed=0)).log
     alpha = log["alpha_a"]
     assert np.ptp(alpha) > 0.1 and np.mean(np.abs(alpha - 1.0) > 0.05) > 0.5  # a real blend
     np.testing.assert_allclose(log["x_cmd_rad"], alpha * demo_a.position_rad + (1 - alpha) * demo_b.position_rad,
                                rtol=1e-12, atol=1e-15)
-    np.testing.assert_allclose(log["f_cmd_nm"], alpha * demo_a.force_nm + (1 - alpha) * demo_b.force_nm,
-                               rtol=1e-12, atol=1e-15)
+    f_blend = alpha * demo_a.force_nm + (1 - alpha) * demo_b.force_nm
+    if ctrl.alpha[0]["method"] == METHOD_ROBUST:  # the robust rule: a grasp never pulls
+        f_blend = np.maximum(f_blend, 0.0)
+    np.testing.assert_allclose(log["f_cmd_nm"], f_blend, rtol=1e-12, atol=1e-15)
 
 
 def test_excitation_is_what_identifies_the_damping():

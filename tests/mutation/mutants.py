@@ -50,6 +50,9 @@ DRV = "hil/drivers/amplifier.py"
 GAINS = "hil/control/config.py"
 MSG = "firmware_protocol/messages.py"
 
+PAPER_DEN = ('(alpha_B = 1 - alpha_A)."""\n    r = al[0]\n'
+             "    den = fa - fb + k * (xb - xa) + d * (vb - va) + m * (ab - aa)")
+
 MUTANTS: tuple[Mutant, ...] = (
     # --- the control law: every sign, on a warm cache, seen by the closed-loop tests
     Mutant("law-velocity-term-sign", LAW, "k_pos * e_rad + k_vel * e_dot_rad_s",
@@ -63,19 +66,26 @@ MUTANTS: tuple[Mutant, ...] = (
     Mutant("law-dob-sign", LAW, "        + f_dis_nm", "        - f_dis_nm", CLOSED_LOOP,
            "eq. (2)-(3) disturbance compensation subtracted", warm=True),
     # --- alpha, eqs. (14)-(18)
-    Mutant("alpha-numerator-d-sign", ALPHA, "k * xb + d * vb + m * ab", "k * xb - d * vb + m * ab",
+    Mutant("alpha-numerator-d-sign", ALPHA, "alpha = (h - fb + k * xb + d * vb + m * ab) / den",
+           "alpha = (h - fb + k * xb - d * vb + m * ab) / den",
            EQUATIONS, "eq. (16) d term (issue: every case had d = 0)", ci=True),
-    Mutant("alpha-numerator-m-sign", ALPHA, "d * vb + m * ab) / den", "d * vb - m * ab) / den",
+    Mutant("alpha-numerator-m-sign", ALPHA, "alpha = (h - fb + k * xb + d * vb + m * ab) / den",
+           "alpha = (h - fb + k * xb + d * vb - m * ab) / den",
            EQUATIONS, "eq. (16) m term (issue: every case had m = 0)"),
-    Mutant("alpha-den-d-sign", ALPHA, "d * (vb - va)", "d * (va - vb)", EQUATIONS, "eq. (18) d term"),
-    Mutant("alpha-den-m-sign", ALPHA, "m * (ab - aa)", "m * (aa - ab)", EQUATIONS, "eq. (18) m term"),
+    # (the paper's rule, alpha_step; the robust rule beside it shares its den and num lines)
+    Mutant("alpha-den-d-sign", ALPHA, PAPER_DEN, PAPER_DEN.replace("d * (vb - va)", "d * (va - vb)"), EQUATIONS,
+           "eq. (18) d term"),
+    Mutant("alpha-den-m-sign", ALPHA, PAPER_DEN, PAPER_DEN.replace("m * (ab - aa)", "m * (aa - ab)"), EQUATIONS,
+           "eq. (18) m term"),
     Mutant("alpha-upper-clamp-removed", ALPHA, "if alpha > r.alpha_max:", "if False:", EQUATIONS,
            "issue: only the lower clamp was tested"),
     Mutant("alpha-lower-clamp-removed", ALPHA, "elif alpha < r.alpha_min:", "elif False:", EQUATIONS,
            "lower clamp"),
     Mutant("alpha-den-abs-dropped", ALPHA, "abs(den) < r.den_min", "den < r.den_min", EQUATIONS,
            "a negative den is not 'small'"),
-    Mutant("alpha-warmup-ignored", ALPHA, "if have_estimate == 0:", "if have_estimate == 2:", EQUATIONS,
+    Mutant("alpha-warmup-ignored", ALPHA,
+           "    r.den = den\n    if have_estimate == 0:\n        r.fallback = FALLBACK_WARMUP",
+           "    r.den = den\n    if have_estimate == 2:\n        r.fallback = FALLBACK_WARMUP", EQUATIONS,
            "alpha_A = 1 while the estimator warms up (Section II-D)"),
     # --- excitation, eqs. (8)-(9)
     Mutant("excitation-output-zeroed", EXC, "r.out_nm = r.amplitude_nm * s", "r.out_nm = 0.0 * s",
@@ -116,8 +126,8 @@ MUTANTS: tuple[Mutant, ...] = (
     Mutant("supervisor-torque-abs-dropped", LIMITS, "if abs(tau_nm) > s.torque_limit_nm:",
            "if tau_nm > s.torque_limit_nm:", SUPERVISOR, "issue: a -20 N m command never shown to trip",
            ci=True),
-    Mutant("supervisor-force-abs-dropped", LIMITS, "if abs(o.f_rfob_nm) > s.force_limit_nm:",
-           "if o.f_rfob_nm > s.force_limit_nm:", SUPERVISOR, "issue: negative reaction force"),
+    Mutant("supervisor-force-abs-dropped", LIMITS, "if abs(o.f_rfob_nm) > s.force_limit_nm or",
+           "if o.f_rfob_nm > s.force_limit_nm or", SUPERVISOR, "issue: negative reaction force"),
     Mutant("supervisor-force-command-abs-dropped", LIMITS, "if abs(o.f_cmd_nm) > s.force_command_limit_nm:",
            "if o.f_cmd_nm > s.force_command_limit_nm:", SUPERVISOR, "negative force command"),
     Mutant("supervisor-position-min-open", LIMITS, "s.position_min_rad <= position_rad",
