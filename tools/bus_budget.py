@@ -17,6 +17,7 @@ import argparse
 import sys
 from typing import Any
 
+from hil.argtypes import finite_float, int_range
 from hil.errors import UsageError
 
 STANDARD_RATES_HZ = (1000.0, 2000.0, 4000.0, 10000.0)
@@ -30,13 +31,13 @@ def add_subparser(subparsers: Any) -> None:
         formatter_class=argparse.RawDescriptionHelpFormatter,
     )
     p.add_argument("--link", choices=("can", "canfd", "uart"), required=True)
-    p.add_argument("--bitrate", type=float, default=1_000_000,
+    p.add_argument("--bitrate", type=finite_float(1e3, 1e6), default=1_000_000,
                    help="CAN (arbitration) bit rate, bit/s (default 1e6)")
-    p.add_argument("--data-bitrate", type=float, default=5_000_000,
+    p.add_argument("--data-bitrate", type=finite_float(1e3, 16e6), default=5_000_000,
                    help="CAN FD data-phase bit rate, bit/s (default 5e6)")
-    p.add_argument("--baud", type=float, default=3_000_000, help="UART baud (default 3e6)")
-    p.add_argument("--nodes", type=int, default=1, help="motors sharing the link (default 1)")
-    p.add_argument("--rate-hz", type=float, default=None, help="loop rate to check")
+    p.add_argument("--baud", type=finite_float(300, 16e6), default=3_000_000, help="UART baud (default 3e6)")
+    p.add_argument("--nodes", type=int_range(1, 31), default=1, help="motors sharing the link (default 1)")
+    p.add_argument("--rate-hz", type=finite_float(0, 1e6, lo_open=True), default=None, help="loop rate to check")
     p.set_defaults(func=run)
 
 

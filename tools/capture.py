@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import argparse
-from pathlib import Path
 
 EPILOG = """\
 examples:
@@ -19,6 +18,7 @@ The file is MCAP (open it in Foxglove or PlotJuggler); see docs/recordings.md.
 
 
 def add_subparser(subparsers) -> None:
+    from hil.argtypes import output_file
     from hil.jobs.options import add_bench_args
 
     p = subparsers.add_parser(
@@ -27,10 +27,10 @@ def add_subparser(subparsers) -> None:
                     "and write the demonstration file MRS and the adaptive replay use.",
         epilog=EPILOG, formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("mode", choices=["position", "force"], help="control mode of the demonstration")
-    p.add_argument("-o", "--output", type=Path, required=True, metavar="FILE",
+    p.add_argument("-o", "--output", type=output_file, required=True, metavar="FILE",
                    help="demonstration file to write (.mcap)")
     p.add_argument("--force", action="store_true", help="overwrite an existing output file")
-    p.add_argument("--bus-log", type=Path, metavar="FILE",
+    p.add_argument("--bus-log", type=output_file, metavar="FILE",
                    help="also log the raw CAN frames (python-can .asc or .blf; links only)")
     add_bench_args(p)
     p.set_defaults(func=run)

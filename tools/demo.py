@@ -13,6 +13,7 @@ import json
 import time
 from pathlib import Path
 
+from hil.argtypes import finite_float, int_range, output_dir
 from hil.errors import UsageError
 from hil.jobs.demo import run_demo
 from hil.sim.samples import load_samples
@@ -32,15 +33,16 @@ def add_subparser(sub) -> None:
         epilog=EPILOG,
         formatter_class=argparse.RawDescriptionHelpFormatter,
     )
-    p.add_argument("--out", type=Path, default=Path("out/demo"), help="output folder (default out/demo)")
+    p.add_argument("--out", type=output_dir, default=Path("out/demo"), help="output folder (default out/demo)")
     p.add_argument("--experiment", choices=["position", "force"], default="position")
     p.add_argument("--a", default="balloons", help="sample A (default balloons)")
     p.add_argument("--b", default="vinyl_balls", help="sample B (default vinyl_balls)")
     p.add_argument("--c", default="sponges", help="sample C, the new object (default sponges)")
     p.add_argument("--samples", type=Path, default=None, help="samples TOML (default configs/samples/table2.toml)")
-    p.add_argument("--rate-hz", type=float, default=10000.0, help="loop rate (default 10000, the paper's)")
-    p.add_argument("--duration-s", type=float, default=10.0)
-    p.add_argument("--seed", type=int, default=1)
+    p.add_argument("--rate-hz", type=finite_float(100, 20_000),
+                   default=10000.0, help="loop rate (default 10000, the paper's)")
+    p.add_argument("--duration-s", type=finite_float(0, 3600, lo_open=True), default=10.0)
+    p.add_argument("--seed", type=int_range(0, 2**32 - 1), default=1)
     p.add_argument("--link", default=None,
                    help="link config (configs/links/NAME.toml); default: the in-process simulated bench")
     p.add_argument("--force", action="store_true", help="overwrite files of an earlier demo in --out")

@@ -28,7 +28,9 @@ SUBCOMMANDS: dict[str, str] = {
 
 
 def build_parser() -> argparse.ArgumentParser:
-    parser = argparse.ArgumentParser(
+    from hil.argtypes import OneLineParser
+
+    parser = OneLineParser(
         prog="hil",
         description="Hardware-in-the-loop position/force control of a 1-DOF gripper.",
         epilog="Run 'hil COMMAND --help' for a command's options and examples.",
@@ -64,6 +66,12 @@ def main(argv: list[str] | None = None) -> int:
     except KeyboardInterrupt:
         print("interrupted", file=sys.stderr)
         return 130
+    except Exception as exc:  # a bug: still one line for the user, the traceback on request
+        if args.debug or os.environ.get("HIL_DEBUG"):
+            raise
+        print(f"error: internal error: {type(exc).__name__}: {exc} (a bug; run with --debug "
+              "for the traceback)", file=sys.stderr)
+        return 3
 
 
 if __name__ == "__main__":

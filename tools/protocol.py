@@ -15,9 +15,9 @@ from __future__ import annotations
 
 import argparse
 import sys
-from pathlib import Path
 from typing import Any
 
+from hil.argtypes import int_range, output_file
 from hil.errors import UsageError
 
 
@@ -31,12 +31,12 @@ def add_subparser(subparsers: Any) -> None:
     sub = p.add_subparsers(dest="action", metavar="ACTION", required=True)
     d = sub.add_parser("dbc", help="write the DBC generated from the definitions")
     d.add_argument("--check", action="store_true", help="exit 1 if the file is stale")
-    d.add_argument("--node-id", type=int, default=1, help="node whose ids to use (default 1)")
-    d.add_argument("--output", type=Path, default=None, help="path (default: the shipped DBC)")
+    d.add_argument("--node-id", type=int_range(1, 31), default=1, help="node whose ids to use (default 1)")
+    d.add_argument("--output", type=output_file, default=None, help="path (default: the shipped DBC)")
     d.set_defaults(func=_dbc)
     v = sub.add_parser("vectors", help="write the golden test vectors")
     v.add_argument("--check", action="store_true", help="exit 1 if the file is stale")
-    v.add_argument("--output", type=Path, default=None, help="path (default: the shipped file)")
+    v.add_argument("--output", type=output_file, default=None, help="path (default: the shipped file)")
     v.set_defaults(func=_vectors)
     g = sub.add_parser("docs", help="rewrite the generated tables of docs/protocol.md")
     g.add_argument("--check", action="store_true", help="exit 1 if the tables are stale")
@@ -44,7 +44,7 @@ def add_subparser(subparsers: Any) -> None:
     x = sub.add_parser("decode", help="decode one frame given in hex")
     x.add_argument("hex", help="payload (with --can-id) or full serial frame (with --serial)")
     how = x.add_mutually_exclusive_group(required=True)
-    how.add_argument("--can-id", type=lambda s: int(s, 0), help="11-bit CAN id, e.g. 0x061")
+    how.add_argument("--can-id", type=int_range(0, 0x7FF, base=0), help="11-bit CAN id, e.g. 0x061")
     how.add_argument("--serial", action="store_true", help="the hex is a serial frame")
     x.set_defaults(func=_decode)
 

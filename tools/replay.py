@@ -21,6 +21,7 @@ The loop rate is the demonstrations' rate. A and B must share rate, length and m
 
 
 def add_subparser(subparsers) -> None:
+    from hil.argtypes import output_file
     from hil.jobs.options import add_bench_args
 
     p = subparsers.add_parser(
@@ -30,10 +31,10 @@ def add_subparser(subparsers) -> None:
         epilog=EPILOG, formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("demos", nargs="+", type=Path, metavar="DEMO",
                    help="demonstration file(s): A, or A and B")
-    p.add_argument("-o", "--output", type=Path, required=True, metavar="FILE",
+    p.add_argument("-o", "--output", type=output_file, required=True, metavar="FILE",
                    help="run file to write (.mcap)")
     p.add_argument("--force", action="store_true", help="overwrite an existing output file")
-    p.add_argument("--bus-log", type=Path, metavar="FILE",
+    p.add_argument("--bus-log", type=output_file, metavar="FILE",
                    help="also log the raw CAN frames (python-can .asc or .blf; links only)")
     add_bench_args(p, duration=False)
     p.set_defaults(func=run)

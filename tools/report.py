@@ -20,13 +20,15 @@ With several runs, the response figure of the first also shows the others.
 
 
 def add_subparser(subparsers) -> None:
+    from hil.argtypes import output_dir
+
     p = subparsers.add_parser(
         "report", help="RMSE, figures and a summary of demonstration/run files",
         description="Recompute the RMSE of each file against its original command (measured "
                     "and, for simulated runs, ground truth), write figures, print a summary.",
         epilog=EPILOG, formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("files", nargs="+", type=Path, metavar="FILE", help="recordings (.mcap)")
-    p.add_argument("--figures", type=Path, metavar="DIR",
+    p.add_argument("--figures", type=output_dir, metavar="DIR",
                    help="directory for the PNG figures (default: beside each file)")
     p.add_argument("--no-figures", action="store_true", help="print the summary only")
     p.add_argument("--force", action="store_true", help="overwrite existing figures")

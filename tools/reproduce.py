@@ -25,6 +25,7 @@ from dataclasses import replace
 from pathlib import Path
 from typing import Any
 
+from hil.argtypes import finite_float, int_range, output_dir, output_file
 from hil.errors import UsageError
 
 DEFAULT_RATES = "1000,2000,4000,10000"
@@ -37,7 +38,7 @@ def add_subparser(subparsers: Any) -> None:
         description=__doc__,
         formatter_class=argparse.RawDescriptionHelpFormatter,
     )
-    p.add_argument("--out", type=Path, required=True, metavar="DIR", help="output directory (created)")
+    p.add_argument("--out", type=output_dir, required=True, metavar="DIR", help="output directory (created)")
     p.add_argument("--experiment", default="all", metavar="NAME", help="position, force or all (default all)")
     p.add_argument("--patterns", default="all", metavar="LIST", help="comma-separated 1-4, or all (default)")
     p.add_argument("--samples", type=Path, default=None, metavar="FILE",
@@ -45,16 +46,19 @@ def add_subparser(subparsers: Any) -> None:
     p.add_argument("--gains", type=Path, default=None, metavar="FILE", help="gains TOML (default configs/gains.toml)")
     p.add_argument("--motor", type=Path, default=None, metavar="FILE",
                    help="motor and simulated-plant TOML (default configs/motor.toml)")
-    p.add_argument("--seed", type=int, default=0, metavar="N", help="base noise seed (default 0)")
-    p.add_argument("--rate-hz", type=float, default=10_000.0, metavar="R", help="loop rate (default 10000)")
+    p.add_argument("--seed", type=int_range(0, 2**32 - 1), default=0, metavar="N", help="base noise seed (default 0)")
+    p.add_argument("--rate-hz", type=finite_float(100, 20_000),
+                   default=10_000.0, metavar="R", help="loop rate (default 10000)")
     p.add_argument("--rates", default=None, metavar="LIST",
                    help=f"also run a loop-rate sweep, e.g. {DEFAULT_RATES} (Hz)")
-    p.add_argument("--duration-s", type=float, default=10.0, metavar="S",
+    p.add_argument("--duration-s", type=finite_float(0, 3600, lo_open=True), default=10.0, metavar="S",
                    help="length of each trial, one period of eqs. (19)-(20) is 10 s (default 10)")
-    p.add_argument("--repeats", type=int, default=1, metavar="N",
+    p.add_argument("--repeats", type=int_range(1, 1000), default=1, metavar="N",
                    help="independent repeats of every trial with other noise seeds (default 1)")
-    p.add_argument("--jobs", type=int, default=0, metavar="N", help="worker processes (default: one per CPU)")
-    p.add_argument("--json", type=Path, default=None, metavar="FILE", help="results file (default OUT/results.json)")
+    p.add_argument("--jobs", type=int_range(0, 1024), default=0, metavar="N",
+                   help="worker processes (default: one per CPU)")
+    p.add_argument("--json", type=output_file, default=None, metavar="FILE",
+                   help="results file (default OUT/results.json)")
     p.add_argument("--trial", action="append", default=None, metavar="[EXPERIMENT:]PATTERN:SAMPLE:METHOD",
                    help="trial to plot as a time series; SAMPLE is a number in the row or a name, METHOD "
                         "mrs-a, mrs-b or proposed (default: the first pattern's first sample C, proposed); "
@@ -70,9 +74,9 @@ def parse_rates(text: str) -> list[float]:
         if not s:
             continue
         try:
-            out.append(float(s))
-        except ValueError:
-            raise UsageError(f"--rates: {s!r} is not a rate in Hz (e.g. {DEFAULT_RATES})") from None
+            out.append(finite_float(100, 20_000)(s))
+        except argparse.ArgumentTypeError as exc:
+            raise UsageError(f"--rates: {s!r}: {exc} (e.g. {DEFAULT_RATES})") from None
     if not out:
         raise UsageError(f"--rates: no rate given (e.g. {DEFAULT_RATES})")
     return sorted(set(out))

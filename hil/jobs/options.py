@@ -24,6 +24,7 @@ from typing import Annotated
 
 from pydantic import Field
 
+from hil.argtypes import finite_float, int_range
 from hil.config import StrictModel, load
 from hil.control.config import DEFAULT_GAINS_PATH
 from hil.jobs.jobs import SIM_LINK, BenchSpec
@@ -79,27 +80,28 @@ def add_bench_args(p: argparse.ArgumentParser, *, rate: bool = True,
                    help="safety limits (default: configs/safety.toml)")
     g.add_argument("--scheduler", type=Path, metavar="FILE",
                    help="loop and real-time settings of link runs (default: configs/scheduler.toml)")
-    g.add_argument("--watchdog-ms", type=float, metavar="MS",
+    g.add_argument("--watchdog-ms", type=finite_float(0, 1000), metavar="MS",
                    help="set the amplifier's command watchdog (links only; default: the "
                         "amplifier's own, max(3 periods, 5 ms) for the simulated one)")
-    g.add_argument("--seed", type=int, help="noise seed of the simulated plant")
+    g.add_argument("--seed", type=int_range(0, 2**32 - 1), help="noise seed of the simulated plant")
     g.add_argument("--gap-rad", type=float, metavar="RAD",
                    help="simulated bench: free travel before contact (overrides motor.toml)")
     g.add_argument("--pace", action="store_true",
                    help="simulated bench: run at wall-clock speed instead of as fast as possible")
     if rate:
-        g.add_argument("--rate-hz", type=float, help="loop rate (default 2000)")
+        g.add_argument("--rate-hz", type=finite_float(100, 20_000), help="loop rate (default 2000)")
     if duration:
-        g.add_argument("--duration-s", type=float, help="length of the command (default 10)")
+        g.add_argument("--duration-s", type=finite_float(0, 3600, lo_open=True),
+                       help="length of the command (default 10)")
     z = p.add_argument_group("contact zeroing")
     if zero_flag:
         z.add_argument("--zero", action="store_true", default=None,
                        help="zero at contact first (also: [zero] enabled = true in --config)")
     z.add_argument("--zero-force-nm", type=float, metavar="NM",
                    help="contact when the RFOB force exceeds this (default 0.02)")
-    z.add_argument("--zero-speed-rad-s", type=float, metavar="RAD_S",
+    z.add_argument("--zero-speed-rad-s", type=finite_float(0, 5, lo_open=True), metavar="RAD_S",
                    help="closing speed while searching (default 0.2)")
-    z.add_argument("--zero-max-travel-rad", type=float, metavar="RAD",
+    z.add_argument("--zero-max-travel-rad", type=finite_float(0, 3, lo_open=True), metavar="RAD",
                    help="give up after this much travel (default 1.2)")
 
 

@@ -15,6 +15,7 @@ If the process dies, the spool (``<log>.spool``) keeps every full buffer;
 
 from __future__ import annotations
 
+import io
 import os
 import struct
 import time
@@ -23,6 +24,7 @@ from pathlib import Path
 import can
 
 from hil.errors import RecordingError, UsageError
+from hil.outputs import create_exclusive, open_exclusive
 
 # timestamp, arbitration id, flags, dlc, data length, data (CAN FD: up to 64 bytes)
 _FRAME = struct.Struct("<dIBBB64sx")
@@ -53,7 +55,17 @@ class BusLogger:
         self._cap = buffer_frames
         self._n = 0                      # frames in the buffer
         self.n_frames = 0                # frames logged in total
-        self._fd = os.open(self.spool_path, os.O_WRONLY | os.O_CREAT | os.O_TRUNC, 0o644)
+        try:
+            # never truncated, never through a symlink: an existing spool holds the frames
+            # of an earlier run that did not finish, and is only ever converted or removed
+            self._fd = create_exclusive(self.spool_path, force=False)
+        except FileExistsError:
+            raise RecordingError(
+                f"{self.spool_path} exists: the raw frames of an earlier run that did not "
+                f"finish; convert it (hil.recording.buslog.convert_spool) or remove it"
+            ) from None
+        except OSError as exc:
+            raise RecordingError(f"{self.spool_path}: cannot create: {exc.strerror}") from None
         self._closed = False
         self._pack = _FRAME.pack_into    # bound once: the hot path does no lookups
 
@@ -120,12 +132,19 @@ def convert_spool(spool: str | os.PathLike, path: str | os.PathLike, *,
     path = Path(path)
     if path.suffix.lower() not in SUFFIXES:
         raise UsageError(f"{path}: name the bus log *.asc or *.blf")
-    if path.exists() and not force:
-        raise RecordingError(f"{path} already exists; pass --force to overwrite it")
+    try:
+        fh = open_exclusive(path, force=force)
+    except FileExistsError:
+        raise RecordingError(f"{path} already exists; pass --force to overwrite it") from None
+    except OSError as exc:
+        raise RecordingError(f"{path}: cannot create: {exc.strerror}") from None
     # ASC stores times relative to the first frame and cannot go back in time; a frame
     # the driver stamped just after one it received would otherwise break that.
     frames = sorted(read_spool(spool, channel), key=lambda m: m.timestamp)
-    writer = can.ASCWriter(path) if path.suffix.lower() == ".asc" else can.BLFWriter(path)
+    if path.suffix.lower() == ".asc":
+        writer = can.ASCWriter(io.TextIOWrapper(fh, encoding="utf-8", newline=""))
+    else:
+        writer = can.BLFWriter(fh)
     try:
         for m in frames:
             writer.on_message_received(m)

@@ -42,6 +42,7 @@ from mcap.writer import CompressionType, Writer
 
 import hil
 from hil.errors import RecordingError, UsageError
+from hil.outputs import open_exclusive
 from hil.recording import tomldump
 
 FORMAT = "hil-recording/1"
@@ -225,7 +226,7 @@ class RunWriter:
         if self._closed:
             raise RecordingError(f"{self.path}: writer already closed")
         try:
-            self._fh = open(self.path, "wb" if self.force else "xb")
+            self._fh = open_exclusive(self.path, force=self.force)
         except FileExistsError:
             raise RecordingError(
                 f"{self.path} already exists; pass --force to overwrite it"

@@ -35,6 +35,7 @@ from typing import Any, Protocol
 import numpy as np
 
 from hil.errors import RecordingError, UsageError
+from hil.outputs import create_exclusive
 from hil.runtime.handoff import ShmRing
 
 STOP_PARENT_DIED = "control process died"
@@ -354,9 +355,8 @@ class RawRecordWriter:
     def open(self) -> None:
         if self._fd is not None:
             return
-        flags = os.O_WRONLY | os.O_CREAT | (os.O_TRUNC if self.force else os.O_EXCL)
         try:
-            self._fd = os.open(self.path, flags, 0o644)
+            self._fd = create_exclusive(self.path, force=self.force)
         except FileExistsError:
             raise RecordingError(f"{self.path} already exists") from None
         except OSError as exc:
@@ -381,7 +381,9 @@ class RawRecordWriter:
         self._fd = -1  # closed; not None so it is not reopened
         stop = {"stop_reason": stop_reason, "summary": _plain(summary or {}),
                 "n_records": self.n_records}
-        self.stop_path.write_text(json.dumps(stop, indent=1) + "\n")
+        fd = create_exclusive(self.stop_path, force=True)
+        with os.fdopen(fd, "w") as fh:
+            fh.write(json.dumps(stop, indent=1) + "\n")
 
 
 def read_raw_records(path: str | os.PathLike) -> tuple[np.ndarray, dict | None]:

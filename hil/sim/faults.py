@@ -23,6 +23,7 @@ seed                      generator seed
 
 from __future__ import annotations
 
+import math
 import random
 from dataclasses import dataclass, fields
 
@@ -52,6 +53,21 @@ class FaultInjection:
             v = getattr(self, name)
             if v is not None and v < 0:
                 raise UsageError(f"--inject {name}: must be >= 0, got {v:g}")
+        from firmware_protocol import FaultCode
+
+        codes = {int(c) for c in FaultCode}
+        if self.fault_code not in codes:
+            raise UsageError(f"--inject fault_code: {self.fault_code} is not a protocol fault "
+                             f"code (known: {', '.join(map(str, sorted(codes)))})")
+        for name in ("drop", "duplicate", "corrupt", "delay_ms", "freeze_encoder_after_s",
+                     "mute_after_s", "fault_after_s"):
+            v = getattr(self, name)
+            if v is not None and not math.isfinite(v):
+                raise UsageError(f"--inject {name}: must be a finite number, got {v:g}")
+        if self.delay_ms > 1000:
+            raise UsageError(f"--inject delay_ms: must be <= 1000, got {self.delay_ms:g}")
+        if not 0 <= self.seed < 2**63:
+            raise UsageError(f"--inject seed: must be >= 0, got {self.seed}")
         self.rng = random.Random(self.seed)
 
     @property

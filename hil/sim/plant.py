@@ -44,7 +44,7 @@ class PlantConfig(StrictModel):
     friction_smoothing_rad_s: float = Field(0.05, gt=0, le=100)
     torque_noise_nm: float = Field(0.001, ge=0, le=10)
     actuation_delay_periods: int = Field(1, ge=0, le=MAX_DELAY_PERIODS)
-    max_substep_s: float = Field(5e-5, gt=0, le=0.01)
+    max_substep_s: float = Field(5e-5, ge=1e-6, le=0.01)  # below 1 us: a hang, not accuracy
     contact_gap_rad: float = Field(0.0, ge=0, le=3.0)
 
 

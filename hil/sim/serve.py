@@ -16,6 +16,7 @@ import sys
 import time
 from typing import Any
 
+from hil.argtypes import OneLineParser, finite_float, int_range
 from hil.errors import HilError, UsageError
 
 SERVE_CHOICES = ("slcan", "socketcand", "serial", "can", "virtual")
@@ -24,7 +25,7 @@ SERVE_CHOICES = ("slcan", "socketcand", "serial", "can", "virtual")
 def add_arguments(p: argparse.ArgumentParser) -> None:
     """The options of ``hil sim-amp`` / ``python -m hil.sim.serve``."""
     p.add_argument("--serve", choices=SERVE_CHOICES, required=True, help="link to serve")
-    p.add_argument("--port", type=int, default=0,
+    p.add_argument("--port", type=int_range(0, 65535), default=0,
                    help="socketcand: TCP port on --host (0: a free one, printed)")
     p.add_argument("--host", default="127.0.0.1", help="socketcand: address to listen on")
     p.add_argument("--channel", default=None,
@@ -34,29 +35,30 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--slcan-tcp", action="store_true",
                    help="slcan: serve on 127.0.0.1 (prints socket://HOST:PORT, a pyserial URL "
                         "python-can's slcan opens as its channel) instead of a pty")
-    p.add_argument("--bitrate", type=int, default=1_000_000,
+    p.add_argument("--bitrate", type=int_range(10_000, 1_000_000), default=1_000_000,
                    help="slcan: bitrate of the simulated bus [bit/s] (the host must select it)")
     p.add_argument("--config", default=None, help="amplifier config (default configs/amplifier.toml)")
     p.add_argument("--sample", default="hard_springs", help="Table 2 sample in the gripper")
-    p.add_argument("--seed", type=int, default=0, help="plant noise seed")
-    p.add_argument("--node-id", type=int, default=None, help="node id (default from config)")
+    p.add_argument("--seed", type=int_range(0, 2**32 - 1), default=0, help="plant noise seed")
+    p.add_argument("--node-id", type=int_range(1, 31), default=None, help="node id (default from config)")
     p.add_argument("--time-mode", choices=("lockstep", "realtime"), default=None)
-    p.add_argument("--rate-hz", type=float, default=None, help="control period rate [Hz]")
-    p.add_argument("--watchdog-ms", type=float, default=None,
+    p.add_argument("--rate-hz", type=finite_float(100, 20_000), default=None, help="control period rate [Hz]")
+    p.add_argument("--watchdog-ms", type=finite_float(0, 1000), default=None,
                    help="command watchdog [ms] (default max(3 periods, 5 ms))")
-    p.add_argument("--torque-limit-nm", type=float, default=None, help="motor-side limit [Nm]")
+    p.add_argument("--torque-limit-nm", type=finite_float(0, 100, lo_open=True),
+                   default=None, help="motor-side limit [Nm]")
     p.add_argument("--inject", default="",
                    help="fault injection, e.g. drop=0.01,delay_ms=2,duplicate=0.001,corrupt=0.01,"
                         "freeze_encoder_after_s=1,mute_after_s=2,fault_after_s=1,fault_code=6")
-    p.add_argument("--protocol-major", type=int, default=None,
+    p.add_argument("--protocol-major", type=int_range(0, 255), default=None,
                    help="announce this protocol major version (test a host against old firmware)")
     p.add_argument("--garbage", action="store_true",
                    help="answer every input with random bytes (a device that is not an amplifier)")
-    p.add_argument("--spin-us", type=float, default=None,
+    p.add_argument("--spin-us", type=finite_float(0, 1e6), default=None,
                    help="after answering, poll this long before sleeping [us]; default 300 in "
                         "lockstep (the host's next command follows within microseconds), 0 in "
                         "realtime (it comes a period later: spinning would only take CPU)")
-    p.add_argument("--self-test-cycles", type=int, default=2000,
+    p.add_argument("--self-test-cycles", type=int_range(1, 10_000_000), default=2000,
                    help="virtual: lockstep exchanges of the in-process self-test")
 
 
@@ -240,7 +242,7 @@ def run(args: argparse.Namespace) -> int:
 
 def main(argv: list[str] | None = None) -> int:
     """``python -m hil.sim.serve``: one line on stderr and exit 2 on a user error."""
-    parser = argparse.ArgumentParser(prog="python -m hil.sim.serve", description=__doc__,
+    parser = OneLineParser(prog="python -m hil.sim.serve", description=__doc__,
                                      formatter_class=argparse.RawDescriptionHelpFormatter)
     add_arguments(parser)
     args = parser.parse_args(argv)
