@@ -16,7 +16,8 @@ def test_dbc_check_and_regenerate(tmp_path, capsys):
     assert path.read_bytes() == dbc.DBC_PATH.read_bytes()
     assert main(["protocol", "dbc", "--check", "--output", str(path)]) == 0
     assert main(["protocol", "dbc", "--node-id", "40", "--output", str(path)]) == 2
-    assert "error: --node-id must be 1..31, got 40" in capsys.readouterr().err
+    assert ("error: argument --node-id: must be an integer >= 1 and <= 31, got '40'"
+            in capsys.readouterr().err)
 
 
 def test_vectors_check_and_regenerate(tmp_path, capsys):

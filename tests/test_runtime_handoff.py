@@ -162,7 +162,7 @@ def test_killed_recorder_is_reported_and_the_loop_side_survives(tmp_path):
         for i in range(100):
             ring.push(_rec(i))
         report = rec.close("completed", {})
-    assert report.error is not None and "exited with code -9 before closing" in report.error
+    assert report.error is not None and "killed by SIGKILL before closing" in report.error
     assert report.dropped == 84
 
 

@@ -133,7 +133,8 @@ def test_usage_errors(capsys, tmp_path):
     _fails(capsys, "capture", "position", "--sample", "sponges", "--rate-hz", 300,
            "-o", tmp_path / "x.mcap", match="loop rate 300 Hz is too slow for the DOB cutoff")
     _fails(capsys, "capture", "position", "--sample", "sponges", "--duration-s", -1,
-           "-o", tmp_path / "x.mcap", match="--duration-s must be > 0")
+           "-o", tmp_path / "x.mcap",
+           match="argument --duration-s: must be a finite number > 0 and <= 3600, got '-1'")
     _fails(capsys, "capture", "position", "--sample", "sponges", "--bus-log",
            tmp_path / "b.asc", "-o", tmp_path / "x.mcap",
            match="--bus-log: the in-process simulated bench has no bus")

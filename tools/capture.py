@@ -47,7 +47,7 @@ def run(args: argparse.Namespace) -> int:
     out = capture(args.output, mode=args.mode, spec=spec, rate_hz=rate, duration_s=duration,
                   zero_settings=zero_settings(args, jf), force=args.force)
     _print_outcome("captured", out)
-    return 0 if out.stop_reason == "completed" else 1
+    return 0 if out.complete else 1
 
 
 def _print_outcome(verb: str, out) -> None:
@@ -56,6 +56,10 @@ def _print_outcome(verb: str, out) -> None:
         print(f"zeroed at contact: offset {out.zero.offset_rad:.5f} rad "
               f"(RFOB force {out.zero.force_nm:.4f} N m)")
     line = f"{verb} {out.n_samples} samples -> {out.path} (stop: {out.stop_reason})"
+    if getattr(out, "recording_error", ""):
+        # what a stop keeps: the count in the file, never the count that ran
+        line = (f"{verb} {out.n_samples} samples, {out.n_recorded} of them recorded in "
+                f"{out.path} (stop: {out.stop_reason})")
     if "rmse_measured" in s:
         line += (f"; RMSE {s['quantity']} {s['rmse_measured']:.5f} {s['unit']}"
                  + (f" (truth {s['rmse_true']:.5f})" if "rmse_true" in s else ""))
@@ -63,3 +67,5 @@ def _print_outcome(verb: str, out) -> None:
     detail = s.get("stop_detail")
     if out.stop_reason != "completed" and detail:
         print(f"stopped: {detail}")
+    if getattr(out, "recording_error", "") and out.recording_error != detail:
+        print(f"recording: {out.recording_error}")

@@ -52,7 +52,13 @@ def main(argv: list[str] | None = None) -> int:
     from hil.errors import HilError
 
     parser = build_parser()
-    args = parser.parse_args(argv)
+    try:
+        args = parser.parse_args(argv)
+    except SystemExit as exc:
+        if exc.code:  # a bad option, already printed as one line: the caller gets exit 2
+            return int(exc.code) if isinstance(exc.code, int) else 2
+        raise  # --help
+
     if not getattr(args, "func", None):
         parser.print_help()
         return 2

@@ -64,4 +64,4 @@ def run(args: argparse.Namespace) -> int:
     for w in caught:
         print(f"warning: {w.message}", file=sys.stderr)
     _print_outcome("replayed", out)
-    return 0 if out.stop_reason == "completed" else 1
+    return 0 if out.complete else 1

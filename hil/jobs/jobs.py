@@ -23,7 +23,7 @@ from hil.control.method import OUT_UNITS, Controller, ControlMode
 from hil.errors import RecordingError, UsageError
 from hil.jobs.jobwriter import JobWriter
 from hil.jobs.progress import LiveProgress
-from hil.jobs.simbench import SimDirectBench, ZeroResult, ZeroSettings
+from hil.jobs.simbench import STOP_RECORDER_LOST, SimDirectBench, ZeroResult, ZeroSettings
 from hil.recording.analysis import recording_quantity, rmse_summary
 from hil.recording.demo import IdenticalDemonstrationsWarning, check_replay_pair, to_demonstration
 from hil.recording.reader import Recording, read_recording
@@ -65,12 +65,22 @@ class BenchSpec:
 
 @dataclass
 class JobOutcome:
+    """What a capture or replay did. ``n_samples`` ticks ran; ``n_recorded`` of them are
+    in the file (fewer only if the recording failed: then ``recording_error`` says why)."""
+
     path: Path
     stop_reason: str
     summary: dict
     n_samples: int
     zero: ZeroResult | None = None
     warnings: list[str] = field(default_factory=list)
+    n_recorded: int | None = None
+    recording_error: str = ""
+
+    @property
+    def complete(self) -> bool:
+        """The run ran to its end and every sample of it is in the file."""
+        return self.stop_reason == "completed" and not self.recording_error
 
 
 def _file_sha256(path: Path) -> str:
@@ -151,10 +161,37 @@ def _units(dtype: np.dtype) -> dict[str, str]:
     return infer_units(dtype, {k: v for k, v in OUT_UNITS.items() if k in dtype.names})
 
 
+def _samples_in(path: Path) -> int:
+    """How many samples a (possibly truncated) recording holds; 0 if none are readable."""
+    try:
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore")
+            return read_recording(path).n_samples
+    except RecordingError:
+        return 0
+
+
+def _recording_loss(reason: str, detail: str, n_run: int, rr) -> str:
+    """Why the file holds less than the run (empty string if it holds everything)."""
+    if reason == STOP_RECORDER_LOST:
+        return detail
+    rep = getattr(rr, "recorder", None)
+    if rep is None:
+        return ""
+    if rep.error:
+        return rep.error
+    if rep.dropped:
+        return f"{rep.dropped} records dropped: the recorder fell behind (hand-off ring full)"
+    if rep.records_written != n_run:
+        return f"the recorder wrote {rep.records_written} records of {n_run}"
+    return ""
+
+
 def _run(bench, ctrl: Controller, writer: JobWriter, spec: BenchSpec, quantity: str
-         ) -> tuple[str, dict, int]:
+         ) -> tuple[str, dict, int, str]:
     """Run and close the file. Over a link, BenchRun's recorder process closes it with
-    the runtime's summary (its RMSE figures); here, with the same RMSE from the log."""
+    the runtime's summary (its RMSE figures); here, with the same RMSE from the log.
+    Returns (stop reason, summary, ticks run, why the file holds fewer; '' if it does not)."""
     closes = getattr(bench, "closes_writer", False)
     safety = load_safety_config(spec.safety_path)
     try:
@@ -174,13 +211,19 @@ def _run(bench, ctrl: Controller, writer: JobWriter, spec: BenchSpec, quantity: 
         raise
     summary = _summary(log, writer, quantity)
     summary["stop_detail"] = detail
+    loss = _recording_loss(reason, detail, len(log), rr if closes else None)
     if closes:
         summary["runtime"] = {"rmse_position_rad": rr.rmse_position_rad,
                               "rmse_force_nm": rr.rmse_force_nm, "overruns": rr.overruns,
                               "dropped": rr.dropped}
     else:
-        writer.close(reason, summary)
-    return reason, summary, len(log)
+        try:
+            writer.close(reason, summary)
+        except OSError as exc:
+            loss = loss or f"the recording could not be closed: {exc.strerror or exc}"
+    if loss and reason == "completed":
+        reason = STOP_RECORDER_LOST
+    return reason, summary, len(log), loss
 
 
 def _summary(log: np.ndarray, writer: JobWriter, quantity: str) -> dict:
@@ -236,12 +279,13 @@ def capture(out: str | Path, *, mode: str, spec: BenchSpec, rate_hz: float = 200
                            progress=LiveProgress(label=f"capture {mode} on {spec.sample}",
                                                  duration_s=duration_s, rate_hz=rate_hz,
                                                  force_limit_nm=limit, enabled=progress))
-        reason, summary, n = _run(bench, ctrl, writer, spec, mode)
+        reason, summary, n, loss = _run(bench, ctrl, writer, spec, mode)
     finally:
         close = getattr(bench, "close", None)
         if close:
             close()
-    return JobOutcome(out, reason, summary, n, z)
+    return JobOutcome(out, reason, summary, n, z, n_recorded=_samples_in(out) if loss else n,
+                      recording_error=loss)
 
 
 def load_demonstrations(paths: list[str | Path]) -> tuple[list[Recording], list]:
@@ -320,9 +364,10 @@ def replay(out: str | Path, demo_paths: list[str | Path], *, spec: BenchSpec,
                                                  duration_s=demos[0].duration_s,
                                                  rate_hz=rate_hz, force_limit_nm=limit,
                                                  enabled=progress))
-        reason, summary, n = _run(bench, ctrl, writer, spec, quantity)
+        reason, summary, n, loss = _run(bench, ctrl, writer, spec, quantity)
     finally:
         close = getattr(bench, "close", None)
         if close:
             close()
-    return JobOutcome(out, reason, summary, n, z, notes)
+    return JobOutcome(out, reason, summary, n, z, notes,
+                      n_recorded=_samples_in(out) if loss else n, recording_error=loss)

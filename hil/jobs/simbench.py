@@ -29,6 +29,7 @@ from hil.sim.plant import MotorFile, SimulatedGripper
 from hil.sim.samples import Sample
 
 STOP_COMPLETED = "completed"
+STOP_RECORDER_LOST = "recorder_lost"  # the reason of Trip.RECORDER_LOST
 
 
 @dataclass(frozen=True)
@@ -194,7 +195,13 @@ class SimDirectBench:
                 # pace from the end of the first tick: it includes loading the compiled code
                 t_wall0 = time.monotonic() - period
             if k + 1 - start == block_n or k == n - 1 or code:
-                writer.write_block(log[start:k + 1])
+                try:
+                    writer.write_block(log[start:k + 1])
+                except OSError as exc:  # a full disk, a vanished device: nothing more kept
+                    t = k * period
+                    return (STOP_RECORDER_LOST, log[:k + 1],
+                            f"{STOP_RECORDER_LOST} at t = {t:.4f} s: the recording could not "
+                            f"be written: {exc.strerror or exc}")
                 start = k + 1
                 if pace:
                     ahead = (k + 1) * period - (time.monotonic() - t_wall0)

@@ -1,8 +1,11 @@
 """Bounded, non-blocking, single-producer single-consumer ring in shared memory.
 
 The control loop (producer) hands one record per tick to the recorder process
-(consumer) through a :class:`ShmRing`: a ``multiprocessing.shared_memory`` block holding
-a small header and a numpy structured array of ``capacity`` records. ``push`` never
+(consumer) through a :class:`ShmRing`: a shared-memory file (``/dev/shm``, created with
+``O_EXCL | O_NOFOLLOW``, mode 0600) mapped in both processes, holding a small header and a
+numpy structured array of ``capacity`` records. Not ``multiprocessing.shared_memory``: on
+Python 3.11 it starts multiprocessing's resource tracker, a ``python -c`` child with the
+current directory first on its import path (a ``struct.py`` there would run). ``push`` never
 blocks and never allocates a buffer: when the ring is full the record is dropped and the
 drop counted, so the loop keeps its deadline whatever the consumer does.
 
@@ -12,7 +15,9 @@ Layout (all little-endian uint64 header words, then the records)::
     [1] read index    (written only by the consumer: records consumed so far)
     [2] dropped       (written only by the producer: records refused because full)
     [3] closed        (producer: 1 once it will push no more)
-    [4] capacity      [5] itemsize   [6] magic   [7] reserved
+    [4] capacity      [5] itemsize   [6] magic
+    [7] heartbeat     (written only by the consumer: bumped every pass of its loop, so
+                      the producer can tell a stalled or stopped consumer from an idle one)
 
 Indices only grow; slot = index % capacity. The producer writes the record, then
 publishes the new write index; the consumer copies records out, then publishes the new
@@ -23,9 +28,12 @@ lock is needed. This relies on the stores becoming visible in program order, whi
 
 from __future__ import annotations
 
+import mmap
+import os
 import secrets
+import tempfile
 from dataclasses import dataclass
-from multiprocessing import shared_memory
+from pathlib import Path
 
 import numpy as np
 
@@ -34,7 +42,41 @@ from hil.errors import UsageError
 _MAGIC = 0x48494C52494E4731  # "HILRING1"
 _HDR_WORDS = 8
 _HDR_BYTES = _HDR_WORDS * 8
-W_IDX, R_IDX, DROPPED, CLOSED, CAPACITY, ITEMSIZE, MAGIC = range(7)
+W_IDX, R_IDX, DROPPED, CLOSED, CAPACITY, ITEMSIZE, MAGIC, HEARTBEAT = range(8)
+
+
+def _shm_dir() -> Path:
+    d = Path("/dev/shm")
+    return d if d.is_dir() else Path(tempfile.gettempdir())
+
+
+class _SharedFile:
+    """A named shared-memory block: a file in /dev/shm mapped with mmap."""
+
+    def __init__(self, name: str, *, create: bool, size: int = 0) -> None:
+        if "/" in name or name.startswith("."):
+            raise UsageError(f"bad shared-memory name {name!r}")
+        self.name = name
+        self.path = _shm_dir() / name
+        flags = os.O_RDWR | os.O_NOFOLLOW | getattr(os, "O_CLOEXEC", 0)
+        if create:
+            flags |= os.O_CREAT | os.O_EXCL
+        fd = os.open(self.path, flags, 0o600)
+        try:
+            if create:
+                os.ftruncate(fd, size)
+            size = os.fstat(fd).st_size
+            self._mmap = mmap.mmap(fd, size)
+        finally:
+            os.close(fd)
+        self.buf = memoryview(self._mmap)
+
+    def close(self) -> None:
+        self.buf.release()
+        self._mmap.close()
+
+    def unlink(self) -> None:
+        os.unlink(self.path)
 
 
 @dataclass(frozen=True)
@@ -54,7 +96,7 @@ class ShmRing:
     The creator owns the block and removes it with :meth:`unlink` (``close`` detaches).
     """
 
-    def __init__(self, shm: shared_memory.SharedMemory, dtype: np.dtype, capacity: int,
+    def __init__(self, shm: _SharedFile, dtype: np.dtype, capacity: int,
                  owner: bool) -> None:
         self._shm = shm
         self.dtype = np.dtype(dtype)
@@ -82,8 +124,7 @@ class ShmRing:
         if capacity < 2:
             raise UsageError(f"ring capacity must be >= 2 records, got {capacity}")
         name = name or f"hil-ring-{secrets.token_hex(6)}"
-        shm = shared_memory.SharedMemory(name=name, create=True,
-                                         size=_HDR_BYTES + capacity * dt.itemsize)
+        shm = _SharedFile(name, create=True, size=_HDR_BYTES + capacity * dt.itemsize)
         hdr = np.ndarray((_HDR_WORDS,), dtype="<u8", buffer=shm.buf)
         hdr[:] = 0
         hdr[CAPACITY] = capacity
@@ -94,20 +135,12 @@ class ShmRing:
 
     @classmethod
     def attach(cls, spec: RingSpec, *, track: bool = True) -> ShmRing:
-        """Open a ring created by another process.
-
-        ``track=False`` in a process that is not a multiprocessing child: Python 3.11
-        registers every attached segment with that process's own resource tracker,
-        which would unlink the creator's ring when this process exits.
-        """
+        """Open a ring created by another process (``track`` is kept for callers; no
+        resource tracker is involved, the creator alone unlinks the ring)."""
         try:
-            shm = shared_memory.SharedMemory(name=spec.name, create=False)
+            shm = _SharedFile(spec.name, create=False)
         except FileNotFoundError:
             raise UsageError(f"no hand-off ring named {spec.name!r} (already unlinked?)") from None
-        if not track:
-            from multiprocessing import resource_tracker
-
-            resource_tracker.unregister(shm._name, "shared_memory")  # type: ignore[attr-defined]
         hdr = np.ndarray((_HDR_WORDS,), dtype="<u8", buffer=shm.buf)
         ok = (int(hdr[MAGIC]) == _MAGIC and int(hdr[CAPACITY]) == spec.capacity
               and int(hdr[ITEMSIZE]) == np.dtype(spec.dtype).itemsize)
@@ -176,6 +209,15 @@ class ShmRing:
         return bool(self._hdr[CLOSED])
 
     # -- consumer ------------------------------------------------------------------------
+    def beat(self) -> None:
+        """Consumer: show that this side is alive (one store into the header)."""
+        self._hdr[HEARTBEAT] = int(self._hdr[HEARTBEAT]) + 1
+
+    @property
+    def heartbeat(self) -> int:
+        """The consumer's heartbeat count (readable on either side)."""
+        return int(self._hdr[HEARTBEAT])
+
     @property
     def consumed(self) -> int:
         return int(self._hdr[R_IDX])

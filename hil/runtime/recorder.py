@@ -102,13 +102,14 @@ class _Channel:
 def _drain(ring: ShmRing, writer: Any, max_block: int) -> int:
     n = 0
     while len(block := ring.read_block(max_block)):
+        ring.beat()
         writer.write_block(block)
         n += len(block)
     return n
 
 
 def _child_main() -> None:
-    """Entry of the recorder process (``python -c``; see RecorderProcess.start)."""
+    """Entry of the recorder process (``python -I -c``; see RecorderProcess.start)."""
     # Ctrl-C goes to the whole process group; the loop process decides when to stop and
     # this process must stay alive to drain the ring.
     signal.signal(signal.SIGINT, signal.SIG_IGN)
@@ -120,9 +121,12 @@ def _child_main() -> None:
     writer: Any = None
     try:
         _, sys_path, spec, writer_bytes, poll_s, max_block, cpus = chan.recv(60.0)
-        for entry in reversed(sys_path):  # the loop process's import path (tests, scripts)
-            if entry not in sys.path:
-                sys.path.insert(0, entry)
+        # The loop process's import path (writers defined in tests or scripts), appended
+        # after the interpreter's own: nothing there can shadow the standard library or
+        # an installed package, and the current directory ('') is never added.
+        for entry in sys_path:
+            if entry and entry not in sys.path:
+                sys.path.append(entry)
         if cpus:
             try:
                 os.sched_setaffinity(0, set(cpus))
@@ -136,6 +140,7 @@ def _child_main() -> None:
         chan.send(("ready",))
         parent = os.getppid()
         while True:
+            ring.beat()
             block = ring.read_block(max_block)
             if len(block):
                 writer.write_block(block)
@@ -159,6 +164,9 @@ def _child_main() -> None:
             else:
                 writer.close(STOP_PARENT_DIED, {"records_written": written,
                                                 "dropped": ring.dropped})
+                ring.owner = True   # its creator is gone: nobody else removes the ring
+                ring.unlink()
+                ring = None
             return
     except BaseException as exc:  # report to the loop process, then leave
         text = f"{type(exc).__name__}: {exc}\n{traceback.format_exc()}"
@@ -177,7 +185,12 @@ def _child_main() -> None:
             ring.close()
 
 
-_CHILD_CMD = "from hil.runtime.recorder import _child_main; _child_main()"
+def _child_cmd() -> str:
+    """The recorder's ``-c`` program: this package's root at the END of the path (an
+    uninstalled checkout), nothing of the current directory, then the entry point."""
+    root = str(Path(__file__).resolve().parents[2])
+    return (f"import sys; sys.path.append({root!r}); "
+            "from hil.runtime.recorder import _child_main; _child_main()")
 
 
 class RecorderProcess:
@@ -193,13 +206,30 @@ class RecorderProcess:
         How long the recorder sleeps when the ring is empty.
     cpus:
         CPUs the recorder runs on (e.g. those the loop is not pinned to); None = any.
+    stall_s:
+        :meth:`health` reports the recorder lost when its heartbeat (bumped every pass
+        of its loop, at least every ``poll_s``) has not moved for this long: a stopped
+        (SIGSTOP) or starved process. Below the ring's length, so nothing is dropped
+        before the loop knows.
+    close_stall_s:
+        The same limit while it drains and closes the file at the end.
     """
 
     def __init__(self, ring: ShmRing, writer: RecordWriter, *, poll_s: float = 0.002,
                  max_block_records: int | None = None,
-                 cpus: tuple[int, ...] | list[int] | None = None) -> None:
+                 cpus: tuple[int, ...] | list[int] | None = None,
+                 stall_s: float = 1.5, close_stall_s: float = 10.0) -> None:
         if not poll_s > 0:
             raise UsageError(f"poll_s must be > 0, got {poll_s!r}")
+        if not (stall_s > poll_s and close_stall_s > poll_s):
+            raise UsageError(f"stall_s and close_stall_s must be > poll_s, got {stall_s!r}, "
+                             f"{close_stall_s!r}")
+        self.stall_s = float(stall_s)
+        self.close_stall_s = float(close_stall_s)
+        self._hb = -1
+        self._hb_t = 0.0
+        self._lost: str | None = None     # why health() declared the recorder lost
+        self._early: tuple | None = None  # an error message the recorder sent before close
         self.ring = ring
         self.writer = writer
         self.poll_s = float(poll_s)
@@ -222,7 +252,9 @@ class RecorderProcess:
                                  f"{type(exc).__name__}: {exc}") from None
         # A fresh interpreter (not multiprocessing's spawn): it never re-runs the caller's
         # __main__, so a script without a main guard cannot open the bus a second time.
-        self._proc = subprocess.Popen([sys.executable, "-c", _CHILD_CMD],
+        # -I (isolated): no current directory or script directory on the path, no
+        # PYTHON* variables, no user site: a struct.py where the user stands is never run.
+        self._proc = subprocess.Popen([sys.executable, "-I", "-c", _child_cmd()],
                                       stdin=subprocess.PIPE, stdout=subprocess.PIPE,
                                       close_fds=True)
         self._chan = _Channel(self._proc.stdout.fileno(), self._proc.stdin.fileno())
@@ -241,7 +273,38 @@ class RecorderProcess:
         if msg[0] == "error":
             self._proc.wait(5.0)
             raise RecordingError("recorder could not start: " + msg[1].splitlines()[0])
+        self._hb, self._hb_t = self.ring.heartbeat, time.monotonic()
         return self
+
+    def health(self) -> str | None:
+        """None while the recorder runs and makes progress, else one line saying why not.
+
+        Cheap (one ``waitpid`` and a header read): the control loop calls it every few
+        ticks. Once it has said the recorder is lost it keeps saying so.
+        """
+        if self._lost is not None or self._proc is None:
+            return self._lost
+        code = self._proc.poll()
+        if code is not None:
+            why = f"recorder process {exit_text(code)}"
+            try:  # the recorder says what failed (e.g. a full disk) before it leaves
+                if self._chan is not None and self._chan.poll(0.0):
+                    msg = self._chan.recv(0.0)
+                    if msg[0] == "error":
+                        self._early = msg
+                        why = f"recorder failed: {msg[1].splitlines()[0]}"
+            except (EOFError, OSError, TimeoutError):
+                pass
+            self._lost = why
+            return why
+        now = time.monotonic()
+        hb = self.ring.heartbeat
+        if hb != self._hb:
+            self._hb, self._hb_t = hb, now
+        elif now - self._hb_t > self.stall_s:
+            self._lost = (f"recorder process made no progress for {now - self._hb_t:.1f} s "
+                          f"(stopped or starved; limit {self.stall_s:g} s)")
+        return self._lost
 
     @property
     def alive(self) -> bool:
@@ -266,20 +329,26 @@ class RecorderProcess:
         proc, chan = self._proc, self._chan
         if proc is None or chan is None:
             error = "recorder process was never started"
+        elif self._lost is not None and self._early is None and proc.poll() is None:
+            # declared stalled during the run: waiting would only add the stall again
+            self._kill()
+            error = self._lost + "; killed"
         else:
             try:
-                chan.send(("close", str(stop_reason), _plain(summary or {})))
-                msg = chan.recv(timeout_s)
+                if self._early is not None:
+                    msg = self._early
+                else:
+                    chan.send(("close", str(stop_reason), _plain(summary or {})))
+                    msg = self._await_close(chan, proc, timeout_s)
                 if msg[0] == "done":
                     written = int(msg[1])
                 else:
                     error = msg[1].splitlines()[0]
                     written = int(msg[2])
-            except TimeoutError:
-                error = f"recorder did not finish within {timeout_s:g} s"
+            except TimeoutError as exc:
+                error = str(exc) or f"recorder did not finish within {timeout_s:g} s"
             except (EOFError, OSError):
-                proc.poll()
-                error = (f"recorder process exited with code {proc.wait(5.0)} before closing "
+                error = (f"recorder process {exit_text(proc.wait(5.0))} before closing "
                          "the recording")
             try:
                 proc.wait(timeout_s if error is None else 2.0)
@@ -291,6 +360,21 @@ class RecorderProcess:
         self._report = RecorderReport(written, self.ring.dropped, error,
                                       None if proc is None else proc.returncode)
         return self._report
+
+    def _await_close(self, chan: _Channel, proc: subprocess.Popen, timeout_s: float) -> Any:
+        """The recorder's answer to "close"; TimeoutError if it stalls (no heartbeat for
+        ``close_stall_s``) or takes longer than ``timeout_s`` in all."""
+        t0 = last_t = time.monotonic()
+        last_hb = self.ring.heartbeat
+        while not chan.poll(0.05):
+            now = time.monotonic()
+            hb = self.ring.heartbeat
+            if hb != last_hb:
+                last_hb, last_t = hb, now
+            if now - last_t > self.close_stall_s or now - t0 > timeout_s:
+                raise TimeoutError(f"recorder made no progress for {now - last_t:.1f} s while "
+                                   "closing the recording")
+        return chan.recv(0.0)
 
     def _kill(self) -> None:
         if self._proc is not None and self._proc.poll() is None:
@@ -306,6 +390,16 @@ class RecorderProcess:
         if self._report is None:
             reason = "normal" if exc_type is None else f"exception: {exc_type.__name__}"
             self.close(reason, {})
+
+
+def exit_text(code: int) -> str:
+    """``"killed by SIGKILL"`` or ``"exited with code 1"`` for a Popen return code."""
+    if code < 0:
+        try:
+            return f"killed by {signal.Signals(-code).name}"
+        except ValueError:
+            return f"killed by signal {-code}"
+    return f"exited with code {code}"
 
 
 def _plain(obj: Any) -> Any:

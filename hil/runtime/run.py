@@ -260,6 +260,7 @@ class BenchRun:
         self._stopped = False
         self._enabling = False  # set once ENABLE may have reached the amplifier
         self._terminated = False
+        self._rec_proc: RecorderProcess | None = None
 
     def _reference(self, given: np.ndarray | None, mode: ControlMode, col: int) -> np.ndarray:
         c = self.controller
@@ -320,6 +321,7 @@ class BenchRun:
                 if rt_cfg.mode != "off" and rt_cfg.cpus:
                     others = tuple(sorted(os.sched_getaffinity(0) - set(rt_cfg.cpus))) or None
                 rec_proc = RecorderProcess(ring, writer, cpus=others).start()
+                self._rec_proc = rec_proc
             if not self._preflight():
                 if getattr(drv, "identity", None) is None:
                     drv.connect()
@@ -395,6 +397,11 @@ class BenchRun:
             slot_of = ring.slot
             commit = ring.commit
         n_out = R.N_OUT
+        # the recorder's health (a waitpid and a header read) every ~20 ms, not every tick
+        health = self._rec_proc.health if self._rec_proc is not None else None
+        health_every = max(1, int(round(self.rate_hz * 0.02)))
+        latch = self.supervisor.latch_external
+        lost_code = int(Trip.RECORDER_LOST)
 
         def tick(i: int) -> bool:
             # -- control: command from the latest telemetry, then the safety checks
@@ -403,6 +410,11 @@ class BenchRun:
             fresh = tel.fresh
             tau = step(x)
             code = check(i * period, x, seq, fresh, tel.enabled, out0, tau)
+            if not code and health is not None and i % health_every == 0:
+                why = health()
+                if why is not None:  # nothing more would be kept: stop the motor now
+                    latch(Trip.RECORDER_LOST, i * period, why)
+                    code = lost_code
             lap(0)
             # -- io
             if code:

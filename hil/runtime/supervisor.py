@@ -60,6 +60,9 @@ class Trip(enum.IntEnum):
     AMPLIFIER_FAULT = 13
     EXCEPTION = 14
     INTERRUPTED = 15
+    # A runtime stop, not a check: the recorder process died, stalled or could not write
+    # (numbered apart from the checks so that new checks do not renumber it).
+    RECORDER_LOST = 20
 
     @property
     def reason(self) -> str:
