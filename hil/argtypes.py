@@ -60,6 +60,9 @@ def finite_float(lo: float | None = None, hi: float | None = None, *, lo_open: b
         return v
 
     parse.__name__ = "finite_float"  # argparse names the type in some messages
+    # what tests (and docs) read back: the accepted range
+    parse.bounds = (lo, hi, lo_open, hi_open)  # type: ignore[attr-defined]
+    parse.kind = "float"  # type: ignore[attr-defined]
     return parse
 
 
@@ -79,6 +82,8 @@ def int_range(lo: int | None = None, hi: int | None = None, *, base: int = 10
         return v
 
     parse.__name__ = "int_range"
+    parse.bounds = (lo, hi, False, False)  # type: ignore[attr-defined]
+    parse.kind = "int"  # type: ignore[attr-defined]
     return parse
 
 
@@ -105,6 +110,14 @@ class OneLineParser(argparse.ArgumentParser):
     argparse prints the usage block first; the project's rule is one line per bad input,
     and ``--help`` still shows the usage. Subparsers inherit the class.
     """
+
+    def _get_values(self, action: argparse.Action, arg_strings: list[str]):
+        # argparse drops a '--' value (``--rate-hz=--``) and then returns [] without
+        # calling the type: the option would bypass its check
+        if action.nargs is None and action.option_strings and arg_strings == ["--"]:
+            self.error(f"argument {'/'.join(action.option_strings)}: expected a value, "
+                       "got '--'")
+        return super()._get_values(action, arg_strings)
 
     def error(self, message: str) -> NoReturn:
         sys.stderr.write(f"error: {message} (see '{self.prog} --help')\n")

@@ -2,7 +2,12 @@
 
 from __future__ import annotations
 
+import json
+
 import numpy as np
+from mcap.writer import CompressionType, Writer
+
+from hil.recording.mcap_writer import FORMAT
 
 CHANNELS = np.dtype([
     ("t_s", "f8"), ("x_cmd_rad", "f8"), ("f_cmd_nm", "f8"), ("x_fb_rad", "f8"),
@@ -53,3 +58,30 @@ def sigkill_once_recorded(proc, path, n_samples: int, *, timeout_s: float, then_
     os.kill(proc.pid, signal.SIGKILL)
     assert proc.wait(timeout=10) == -signal.SIGKILL
     return killed_at_ns
+
+
+# -- a file laid out like ours, with whatever JSON in it (tests of untrusted input) ------
+
+GOOD_CHANNELS = [{"name": "t_s", "dtype": "<f8", "unit": "s"},
+                 {"name": "tick", "dtype": "<i8", "unit": "1"}]
+GOOD_META = {"format": FORMAT, "kind": "run", "rate_hz": 1000.0, "channels": GOOD_CHANNELS}
+GOOD_BLOCK = {"first_index": 0, "t_s": [0.0, 0.001], "tick": [0, 1]}
+
+
+def write_raw(path, meta, blocks=(GOOD_BLOCK,), stop=None, compression=CompressionType.ZSTD):
+    """An MCAP file laid out like ours whose meta and blocks are whatever JSON is given."""
+    with path.open("wb") as fh:
+        w = Writer(fh, compression=compression)
+        w.start(profile="", library="test")
+        ids = {}
+        for topic, title in (("/hil/meta", "hil.Meta"), ("/hil/samples", "hil.SampleBlock"),
+                             ("/hil/stop", "hil.Stop")):
+            sid = w.register_schema(title, "jsonschema", b'{"type": "object"}')
+            ids[topic] = w.register_channel(topic, "json", sid)
+        w.add_message(ids["/hil/meta"], 0, json.dumps(meta).encode(), 0)
+        for i, b in enumerate(blocks):
+            w.add_message(ids["/hil/samples"], i, json.dumps(b).encode(), i)
+        w.add_message(ids["/hil/stop"], 9, json.dumps(
+            stop if stop is not None else {"stop_reason": "completed", "summary": {}}).encode(), 9)
+        w.finish()
+    return path

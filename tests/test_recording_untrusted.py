@@ -7,7 +7,6 @@ and in bounded memory; a damaged file is "corrupt", never "truncated".
 from __future__ import annotations
 
 import io
-import json
 import struct
 import time
 
@@ -15,40 +14,14 @@ import lz4.frame
 import numpy as np
 import pytest
 import zstandard
-from _recording_helpers import CHANNELS, make_samples
+from _recording_helpers import CHANNELS, GOOD_BLOCK, GOOD_CHANNELS, GOOD_META, make_samples, write_raw
 from mcap.data_stream import RecordBuilder
 from mcap.records import Chunk, DataEnd, Footer, Header
-from mcap.writer import CompressionType, Writer
 
 from hil.errors import RecordingError
 from hil.recording import RunWriter, infer_units, read_recording
 from hil.recording.mcap_records import MAGIC, MAX_CHUNK_BYTES, CorruptRecordingError
-from hil.recording.mcap_writer import FORMAT
 from tools.main import main
-
-GOOD_CHANNELS = [{"name": "t_s", "dtype": "<f8", "unit": "s"},
-                 {"name": "tick", "dtype": "<i8", "unit": "1"}]
-GOOD_META = {"format": FORMAT, "kind": "run", "rate_hz": 1000.0, "channels": GOOD_CHANNELS}
-GOOD_BLOCK = {"first_index": 0, "t_s": [0.0, 0.001], "tick": [0, 1]}
-
-
-def write_raw(path, meta, blocks=(GOOD_BLOCK,), stop=None, compression=CompressionType.ZSTD):
-    """An MCAP file laid out like ours whose meta and blocks are whatever JSON is given."""
-    with path.open("wb") as fh:
-        w = Writer(fh, compression=compression)
-        w.start(profile="", library="test")
-        ids = {}
-        for topic, title in (("/hil/meta", "hil.Meta"), ("/hil/samples", "hil.SampleBlock"),
-                             ("/hil/stop", "hil.Stop")):
-            sid = w.register_schema(title, "jsonschema", b'{"type": "object"}')
-            ids[topic] = w.register_channel(topic, "json", sid)
-        w.add_message(ids["/hil/meta"], 0, json.dumps(meta).encode(), 0)
-        for i, b in enumerate(blocks):
-            w.add_message(ids["/hil/samples"], i, json.dumps(b).encode(), i)
-        w.add_message(ids["/hil/stop"], 9, json.dumps(
-            stop if stop is not None else {"stop_reason": "completed", "summary": {}}).encode(), 9)
-        w.finish()
-    return path
 
 
 def _report_fails(capsys, path, match):

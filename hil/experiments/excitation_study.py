@@ -107,9 +107,11 @@ def plot(rows: list[dict], path: Path) -> None:
 
 
 def main() -> None:
-    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    ap.add_argument("--out", type=Path, default=Path("docs/figures"))
-    ap.add_argument("--rate-hz", type=float, default=10000.0)
+    from hil.argtypes import OneLineParser, finite_float, output_dir
+
+    ap = OneLineParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("--out", type=output_dir, default=Path("docs/figures"))
+    ap.add_argument("--rate-hz", type=finite_float(100, 20_000), default=10000.0)
     args = ap.parse_args()
     rows = study(args.rate_hz)
     args.out.mkdir(parents=True, exist_ok=True)
