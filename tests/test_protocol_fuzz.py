@@ -6,8 +6,8 @@ from __future__ import annotations
 
 import random
 
-import construct as c
 import pytest
+from _fuzz_frames import TYPES, mutate, random_message, random_value
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
@@ -20,49 +20,8 @@ from firmware_protocol.serial_framing import Deframer, frame
 
 N_CAN = 60_000
 N_SERIAL = 45_000
-TYPES = list(MessageType)
-BROADCAST = [mt for mt, s in MESSAGES.items() if s.broadcast_ok]
-
-
-def _random_value(rng: random.Random, f) -> object:
-    if f.kind == "scaled":
-        return rng.randint(f.raw_min, f.raw_max) * f.scale
-    if f.kind == "modular":
-        return rng.randrange(-(1 << 33), 1 << 33)
-    if f.kind == "enum" and f.strict:
-        return rng.choice(sorted(f.valid))
-    return rng.randint(f.raw_min, f.raw_max)
-
-
-def _random_message(rng: random.Random) -> tuple[MessageType, int, bytes]:
-    mt = rng.choice(TYPES)
-    spec = MESSAGES[mt]
-    fields = {f.field_name: _random_value(rng, f) for f in spec.fields()}
-    if spec.has_param_value:
-        switch = next(sc.subcon for sc in spec.struct.subcons if isinstance(sc.subcon, c.Switch))
-        fields["value"] = _random_value(rng, switch.cases.get(int(fields["param_id"]),
-                                                              switch.default))
-    node = 0 if mt in BROADCAST and rng.random() < 0.1 else rng.randint(1, 31)
-    return mt, node, encode(mt, **fields)
-
-
-def _mutate(rng: random.Random, data: bytes) -> bytes:
-    b = bytearray(data)
-    kind = rng.randrange(5)
-    if kind == 0 and b:  # flip 1-3 bits
-        for _ in range(rng.randint(1, 3)):
-            i = rng.randrange(len(b))
-            b[i] ^= 1 << rng.randrange(8)
-    elif kind == 1 and b:  # drop a byte
-        del b[rng.randrange(len(b))]
-    elif kind == 2:  # insert a byte
-        b.insert(rng.randrange(len(b) + 1), rng.randrange(256))
-    elif kind == 3 and b:  # overwrite a byte
-        b[rng.randrange(len(b))] = rng.randrange(256)
-    else:  # truncate or extend
-        b = b[: rng.randrange(len(b) + 1)] if rng.random() < 0.5 else b + bytes(
-            rng.randrange(256) for _ in range(rng.randint(1, 4)))
-    return bytes(b)
+# one generator for this file, test_protocol_fuzz_links.py and bench/bench_fuzz.py
+_random_value, _random_message, _mutate = random_value, random_message, mutate
 
 
 @pytest.mark.timeout(120)
