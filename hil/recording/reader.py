@@ -302,24 +302,24 @@ def _assemble(p: Path, blocks: list[Any], dtype: np.dtype) -> np.ndarray:
     return out
 
 
+_NUMBER_TYPES = frozenset({float, int, type(None)})
+
+
 def _fill(p: Path, dest: np.ndarray, pos: int, m: int, col: list, dt: np.dtype, name: str,
           first: int) -> None:
     kind = dt.kind
-    ok = True
+    types = set(map(type, col))   # C speed: a 10 kHz, 10 s file has 100 000 values a channel
     if kind == "f":   # numbers, or null (written for NaN/inf)
-        ok = all(v is None or (isinstance(v, (int, float)) and not isinstance(v, bool))
-                 for v in col)
+        ok = types <= _NUMBER_TYPES
     elif kind == "b":
-        ok = all(isinstance(v, bool) for v in col)
+        ok = types <= {bool}
     else:
         info = np.iinfo(dt)
-        ok = all(isinstance(v, int) and not isinstance(v, bool) and info.min <= v <= info.max
-                 for v in col)
+        ok = types <= {int} and (not col or (info.min <= min(col) and max(col) <= info.max))
     if not ok:
         want = {"f": "numbers", "b": "booleans"}.get(kind, f"integers that fit {dt.str}")
         raise RecordingError(f"{p}: bad sample block at sample {first}: channel {name!r} "
                              f"must hold {want} ({dt.str})")
-    if kind == "f":
-        dest[pos:pos + m] = np.array([np.nan if v is None else v for v in col], dtype=float)
-    else:
-        dest[pos:pos + m] = col
+    if kind == "f" and type(None) in types:
+        col = [np.nan if v is None else v for v in col]
+    dest[pos:pos + m] = np.array(col, dtype=dt)
