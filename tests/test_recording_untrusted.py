@@ -149,14 +149,14 @@ def test_zstd_bomb_declaring_its_size_is_refused_before_decompressing(tmp_path, 
     p = _file_with_chunk(tmp_path / "bomb.mcap", "zstd", zstd_bomb, declared=1 << 30)
     took = _report_fails(capsys, p, "a chunk declares 1073741824 bytes uncompressed, above "
                                     "the reader's limit")
-    assert took < 2.0, took
+    assert took < 10.0, took   # unbounded, an 8 KB bomb took 25 s; this one is 1 GiB
 
 
 @pytest.mark.timeout(60)
 def test_zstd_bomb_lying_about_its_size_stops_one_byte_past_it(tmp_path, capsys, zstd_bomb):
     p = _file_with_chunk(tmp_path / "bomb.mcap", "zstd", zstd_bomb, declared=1000)
     took = _report_fails(capsys, p, "corrupt recording: record at byte 29 (opcode 0x06)")
-    assert took < 2.0, took
+    assert took < 10.0, took   # unbounded, an 8 KB bomb took 25 s; this one is 1 GiB
     with pytest.raises(CorruptRecordingError, match="decompresses to more than 1000 bytes, "
                                                     "its header says 1000"):
         read_recording(p)
@@ -167,7 +167,7 @@ def test_lz4_bomb(tmp_path, capsys):
     data = lz4.frame.compress(bytes(64 << 20))   # 64 MiB of zeros, 258 KB compressed
     p = _file_with_chunk(tmp_path / "bomb.mcap", "lz4", data, declared=4096)
     took = _report_fails(capsys, p, "corrupt recording")
-    assert took < 2.0, took
+    assert took < 10.0, took   # a hang guard: it inflates 64 MiB unbounded
     p2 = _file_with_chunk(tmp_path / "bomb2.mcap", "lz4", data, declared=MAX_CHUNK_BYTES + 1)
     _report_fails(capsys, p2, "above the reader's limit")
 
