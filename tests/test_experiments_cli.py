@@ -87,7 +87,9 @@ def test_rate_sweep(tmp_path):
         (["--trial", "1-3"], "--trial '1-3': expected [EXPERIMENT:]PATTERN:SAMPLE:METHOD, e.g. 1:3:proposed"),
         (["--rates", "1000,fast"], "--rates: 'fast' is not a rate in Hz (e.g. 1000,2000,4000,10000)"),
         (["--rates", "1000,50"], "loop rate 50 Hz: must be >= 100 and <= 100000 Hz"),
-        (["--repeats", "0"], "repeats 0: must be >= 1 and <= 1000"),
+        (["--repeats", "0"], "argument --repeats: must be an integer >= 1 and <= 1000, got '0' "
+                             "(see 'hil reproduce --help')"),
+        (["--rates", "1000,inf"], "--rates: 'inf' is not a rate in Hz (e.g. 1000,2000,4000,10000)"),
     ],
 )
 def test_bad_input_one_line_exit_2_nothing_written(tmp_path, capsys, args, message):

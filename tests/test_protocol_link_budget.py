@@ -129,4 +129,5 @@ def test_cli_bus_budget(capsys):
     assert main(["bus-budget", "--link", "canfd", "--data-bitrate", "8000000",
                  "--rate-hz", "10000"]) == 0
     assert main(["bus-budget", "--link", "uart", "--baud", "0"]) == 2
-    assert "error: baud must be > 0" in capsys.readouterr().err
+    assert ("error: argument --baud: must be a finite number >= 300 and <= 1.6e+07, got '0'"
+            in capsys.readouterr().err)

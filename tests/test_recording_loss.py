@@ -26,8 +26,9 @@ from hil.runtime.recorder import RawRecordWriter, read_raw_records
 from hil.runtime.run import BenchRun, mcap_recorder
 
 ROOT = Path(__file__).resolve().parent.parent
-# --watchdog-ms 100 on the virtual link: what these tests check is the recorder, and the
+# --watchdog-ms 1000 on the virtual link: what these tests check is the recorder, and the
 # in-process amplifier's 5 ms watchdog trips when this busy machine preempts the loop
+# (a 176 ms stall was seen during a full test run)
 HIL = Path(sys.executable).parent / "hil"   # the console script: its path is not the cwd
 
 
@@ -176,7 +177,7 @@ def _samples(path: Path) -> int:
 def test_capture_with_its_recorder_killed_says_what_was_kept(tmp_path):
     out = tmp_path / "demo.mcap"
     proc = _hil("capture", "position", "--link", "virtual", "--sample", "balloons",
-                "--watchdog-ms", 100, "--rate-hz", 1000, "--duration-s", 20, "-o", out)
+                "--watchdog-ms", 1000, "--rate-hz", 1000, "--duration-s", 20, "-o", out)
     try:
         deadline = time.monotonic() + 180
         while not (out.exists() and _samples(out) >= 500):
@@ -217,7 +218,7 @@ def tiny_fs(tmp_path):
 @pytest.mark.parametrize("link", ["sim-direct", "virtual"])
 def test_capture_onto_a_full_disk(tiny_fs, link):
     out = tiny_fs / "demo.mcap"
-    wd = ["--watchdog-ms", 100] if link == "virtual" else []
+    wd = ["--watchdog-ms", 1000] if link == "virtual" else []
     proc = _hil("capture", "position", "--link", link, "--sample", "balloons", *wd,
                 "--rate-hz", 1000, "--duration-s", 60, "-o", out)
     stdout, stderr = proc.communicate(timeout=200)
@@ -240,7 +241,7 @@ def test_recorder_does_not_import_from_the_current_directory(tmp_path):
         f"open({str(marker)!r}, 'w').write('ran')\nraise SystemExit('struct.py ran')\n")
     out = tmp_path / "demo.mcap"
     proc = _hil("capture", "position", "--link", "virtual", "--sample", "balloons",
-                "--watchdog-ms", 100, "--rate-hz", 1000, "--duration-s", 0.5, "-o", out, cwd=tmp_path)
+                "--watchdog-ms", 1000, "--rate-hz", 1000, "--duration-s", 0.5, "-o", out, cwd=tmp_path)
     stdout, stderr = proc.communicate(timeout=200)
     assert proc.returncode == 0, (stdout, stderr)
     assert not marker.exists()

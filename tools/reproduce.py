@@ -47,7 +47,7 @@ def add_subparser(subparsers: Any) -> None:
     p.add_argument("--motor", type=Path, default=None, metavar="FILE",
                    help="motor and simulated-plant TOML (default configs/motor.toml)")
     p.add_argument("--seed", type=int_range(0, 2**32 - 1), default=0, metavar="N", help="base noise seed (default 0)")
-    p.add_argument("--rate-hz", type=finite_float(100, 20_000),
+    p.add_argument("--rate-hz", type=finite_float(100, 100_000),
                    default=10_000.0, metavar="R", help="loop rate (default 10000)")
     p.add_argument("--rates", default=None, metavar="LIST",
                    help=f"also run a loop-rate sweep, e.g. {DEFAULT_RATES} (Hz)")
@@ -74,9 +74,9 @@ def parse_rates(text: str) -> list[float]:
         if not s:
             continue
         try:
-            out.append(finite_float(100, 20_000)(s))
-        except argparse.ArgumentTypeError as exc:
-            raise UsageError(f"--rates: {s!r}: {exc} (e.g. {DEFAULT_RATES})") from None
+            out.append(finite_float()(s))   # finite here; the experiment checks the range
+        except argparse.ArgumentTypeError:
+            raise UsageError(f"--rates: {s!r} is not a rate in Hz (e.g. {DEFAULT_RATES})") from None
     if not out:
         raise UsageError(f"--rates: no rate given (e.g. {DEFAULT_RATES})")
     return sorted(set(out))

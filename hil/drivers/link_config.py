@@ -111,21 +111,23 @@ def add_link_arguments(parser: argparse.ArgumentParser) -> None:
     """``--link`` plus flags that override or replace it (python-can and pyserial terms)."""
     from hil.argtypes import finite_float, int_range
 
+    # finite and positive at parse time; the LinkConfig model holds the real ranges
+
     g = parser.add_argument_group("link (configs/links/*.toml, or flags)")
     g.add_argument("--link", metavar="NAME|PATH", help="link config: configs/links/NAME.toml or a path")
     g.add_argument("--interface", help="python-can interface (socketcan, pcan, kvaser, slcan, "
                                       "socketcand, virtual, ...); without --link: a CAN link")
     g.add_argument("--channel", help="CAN channel (can0, /dev/ttyACM0, PCAN_USBBUS1, ...)")
-    g.add_argument("--bitrate", type=int_range(1_000, 1_000_000), help="CAN bitrate [bit/s]")
+    g.add_argument("--bitrate", type=int_range(1), help="CAN bitrate [bit/s]")
     g.add_argument("--fd", action="store_true", default=None, help="CAN FD")
-    g.add_argument("--data-bitrate", type=int_range(1_000, 16_000_000), help="CAN FD data bitrate [bit/s]")
+    g.add_argument("--data-bitrate", type=int_range(1), help="CAN FD data bitrate [bit/s]")
     g.add_argument("--can-option", action="append", default=[], metavar="KEY=VALUE",
                    help="extra python-can interface argument (repeatable), e.g. host=10.0.0.2")
     g.add_argument("--serial", metavar="URL", help="serial link: device or pyserial URL "
                                                    "(/dev/ttyUSB0, socket://host:port, loop://)")
-    g.add_argument("--baudrate", type=int_range(300, 16_000_000), help="serial baud rate")
+    g.add_argument("--baudrate", type=int_range(1), help="serial baud rate")
     g.add_argument("--node-id", type=int_range(1, 31), help="amplifier node id")
-    g.add_argument("--rate-hz", type=finite_float(100, 20_000), help="command rate [Hz]")
+    g.add_argument("--rate-hz", type=finite_float(0, lo_open=True), help="command rate [Hz]")
 
 
 def _option_value(text: str) -> OptionValue:
