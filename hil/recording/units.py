@@ -42,6 +42,8 @@ _NAMED_UNITS: dict[str, str] = {
     "est_h": "N m",
     "est_ok": "bool",
     "est_status": "enum",
+    "true_in_contact": "bool",
+    "w_for": "1",
     "den": "N m",
     "tick": "count",
     "seq": "count",
