@@ -65,10 +65,22 @@ def test_output_dirs(tmp_path):
 def test_a_read_only_directory(tmp_path):
     ro = tmp_path / "ro"
     ro.mkdir()
+    if os.geteuid() == 0:   # root writes into a mode-0500 directory: mount a read-only fs
+        import subprocess
+
+        if subprocess.run(["mount", "-t", "tmpfs", "-o", "ro,size=16k", "tmpfs", str(ro)],
+                          capture_output=True).returncode != 0:
+            pytest.skip("root, and cannot mount a read-only tmpfs here")
+        try:
+            with pytest.raises(UsageError, match="cannot create files in .*Read-only file system"):
+                check_output_dir(ro)
+            with pytest.raises(UsageError, match="cannot create files in .*Read-only file system"):
+                check_output_file(ro / "x.mcap")
+        finally:
+            subprocess.run(["umount", str(ro)], check=False)
+        return
     os.chmod(ro, 0o500)
     try:
-        if os.geteuid() == 0:
-            pytest.skip("root writes into a read-only directory")
         with pytest.raises(UsageError, match="cannot create files in"):
             check_output_dir(ro)
     finally:
