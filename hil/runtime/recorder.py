@@ -8,7 +8,9 @@ loop's state, scheduling class or memory locks is inherited, and the caller's
 it drains the ring to the last record, then calls ``writer.close(stop_reason, summary)``,
 so nothing pushed before a stop is lost. If the control process dies, the recorder
 notices (its parent changes), drains what is there and closes the writer with the stop
-reason ``"control process died"``.
+reason ``"control process died"``. The other way round, :meth:`RecorderProcess.health`
+tells the loop (every 20 ms of ticks) when the recorder has died, stalled (its heartbeat
+in the ring header stopped) or failed to write (a full disk): the run then stops.
 
 A writer is any picklable object with ``write_block(records: np.ndarray)`` and
 ``close(stop_reason: str, summary: dict)`` (optionally ``open()``, called at start so

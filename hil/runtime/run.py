@@ -19,7 +19,7 @@ One tick (stages timed by the scheduler)::
     handoff  one record into the shared-memory ring (dropped and counted if full)
 
 Every way a run ends (completed, supervisor trip, overrun, lost link, amplifier fault,
-Ctrl-C, a bug) goes through the same exit: zero torque and DISABLE are sent, the real-time
+a lost recorder, Ctrl-C, a bug) goes through the same exit: zero torque and DISABLE are sent, the real-time
 set-up is undone, the recorder drains the ring to the last record and closes the file
 with the stop reason and the summary, and the driver is closed (if the run owns it).
 Bugs are re-raised after that; every other stop is reported in the returned
