@@ -30,8 +30,9 @@ from hil.errors import RecordingError, UsageError
 from hil.jobs.jobwriter import JobWriter
 from hil.jobs.progress import LiveProgress
 from hil.jobs.simbench import STOP_RECORDER_LOST, SimDirectBench, ZeroResult, ZeroSettings
-from hil.recording.analysis import recording_quantity, rmse_summary
+from hil.recording.analysis import link_health, recording_quantity, rmse_summary
 from hil.recording.demo import IdenticalDemonstrationsWarning, check_replay_pair, to_demonstration
+from hil.recording.live import LiveConfig
 from hil.recording.reader import Recording, read_recording
 from hil.recording.units import infer_units
 from hil.runtime.config import load_safety_config
@@ -63,6 +64,8 @@ class BenchSpec:
     bus_log: Path | None = None
     channel: str | None = None      # overrides the link's CAN channel / serial URL
     watchdog_ms: float | None = None  # sets the amplifier's command watchdog (links only)
+    live: LiveConfig | None = None  # a Foxglove WebSocket live view, from the file's writer
+    clear_faults: bool = False  # FAULT_RESET a latched amplifier fault first (links only)
 
     @property
     def simulated_direct(self) -> bool:
@@ -141,6 +144,9 @@ def _open_bench(spec: BenchSpec, rate_hz: float, cycle: GraspCycle | None = None
         if spec.bus_log is not None:
             raise UsageError("--bus-log: the in-process simulated bench has no bus; give a "
                              "--link (e.g. virtual) to log CAN frames")
+        if spec.clear_faults:
+            raise UsageError("--clear-faults: the in-process simulated bench has no amplifier; "
+                             "give a --link too")
         if spec.channel is not None or spec.watchdog_ms is not None:
             raise UsageError("--channel/--watchdog-ms: the in-process simulated bench has no "
                              "link and no amplifier; give a --link too")
@@ -232,6 +238,7 @@ def _run(bench, ctrl: Controller, writer: JobWriter, spec: BenchSpec, quantity: 
         summary["runtime"] = {"rmse_position_rad": rr.rmse_position_rad,
                               "rmse_force_nm": rr.rmse_force_nm, "overruns": rr.overruns,
                               "dropped": rr.dropped}
+        summary["link_health"] = link_health(rr.summary())
     else:
         try:
             writer.close(reason, summary)
@@ -325,7 +332,7 @@ def capture(out: str | Path, *, mode: str, spec: BenchSpec, rate_hz: float = 200
         })
         writer = JobWriter(out, kind="demonstration", metadata=meta, channels=bench.dtype,
                            units=_units(bench.dtype), reference_position_rad=ref_x,
-                           reference_force_nm=ref_f, force=force,
+                           reference_force_nm=ref_f, force=force, live=spec.live,
                            progress=LiveProgress(label=f"capture {mode} on {spec.sample}",
                                                  duration_s=duration_s, rate_hz=rate_hz,
                                                  force_limit_nm=limit, enabled=progress))
@@ -420,7 +427,7 @@ def replay(out: str | Path, demo_paths: list[str | Path], *, spec: BenchSpec,
         })
         writer = JobWriter(out, kind="run", metadata=meta, channels=bench.dtype,
                            units=_units(bench.dtype), reference_position_rad=ref_x,
-                           reference_force_nm=ref_f, force=force,
+                           reference_force_nm=ref_f, force=force, live=spec.live,
                            progress=LiveProgress(label=f"replay {method} on {spec.sample}",
                                                  duration_s=demos[0].duration_s,
                                                  rate_hz=rate_hz, force_limit_nm=limit,
