@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import argparse
-from pathlib import Path
 
 EPILOG = """\
 examples:
@@ -19,6 +18,7 @@ The file is MCAP (open it in Foxglove or PlotJuggler); see docs/recordings.md.
 
 
 def add_subparser(subparsers) -> None:
+    from hil.argtypes import output_file
     from hil.jobs.options import add_bench_args
 
     p = subparsers.add_parser(
@@ -27,13 +27,13 @@ def add_subparser(subparsers) -> None:
                     "and write the demonstration file MRS and the adaptive replay use.",
         epilog=EPILOG, formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("mode", choices=["position", "force"], help="control mode of the demonstration")
-    p.add_argument("-o", "--output", type=Path, required=True, metavar="FILE",
+    p.add_argument("-o", "--output", type=output_file, required=True, metavar="FILE",
                    help="demonstration file to write (.mcap)")
     p.add_argument("--force", action="store_true", help="overwrite an existing output file")
     p.add_argument("--cycle", action="store_true",
                    help="a grasp cycle that lets go: starts open, eq. (19)/(20) in each of 5 grasps in 10 s "
                         "(simulated bench only; docs/transitions.md)")
-    p.add_argument("--bus-log", type=Path, metavar="FILE",
+    p.add_argument("--bus-log", type=output_file, metavar="FILE",
                    help="also log the raw CAN frames (python-can .asc or .blf; links only)")
     from tools.runargs import add_live_args
 
@@ -63,7 +63,7 @@ def run(args: argparse.Namespace) -> int:
                   zero_settings=zero_settings(args, jf), force=args.force,
                   cycle=GraspCycle() if args.cycle else None)
     _print_outcome("captured", out)
-    return 0 if out.stop_reason == "completed" else 1
+    return 0 if out.complete else 1
 
 
 def _print_outcome(verb: str, out) -> None:
@@ -72,6 +72,10 @@ def _print_outcome(verb: str, out) -> None:
         print(f"zeroed at contact: offset {out.zero.offset_rad:.5f} rad "
               f"(RFOB force {out.zero.force_nm:.4f} N m)")
     line = f"{verb} {out.n_samples} samples -> {out.path} (stop: {out.stop_reason})"
+    if getattr(out, "recording_error", ""):
+        # what a stop keeps: the count in the file, never the count that ran
+        line = (f"{verb} {out.n_samples} samples, {out.n_recorded} of them recorded in "
+                f"{out.path} (stop: {out.stop_reason})")
     if "rmse_measured" in s:
         line += (f"; RMSE {s['quantity']} {s['rmse_measured']:.5f} {s['unit']}"
                  + (f" (truth {s['rmse_true']:.5f})" if "rmse_true" in s else ""))
@@ -83,5 +87,7 @@ def _print_outcome(verb: str, out) -> None:
     detail = s.get("stop_detail")
     if out.stop_reason != "completed" and detail:
         print(f"stopped: {detail}")
+    if getattr(out, "recording_error", "") and out.recording_error != detail:
+        print(f"recording: {out.recording_error}")
     if out.stop_reason == "amplifier_fault":
         print("clear the latched fault with 'hil fault-reset --link L' once its cause is gone")

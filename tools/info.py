@@ -5,6 +5,7 @@ from __future__ import annotations
 import argparse
 import json
 
+from hil.argtypes import int_range
 from tools.devicecli import add_link_args, open_from_args
 
 EPILOG = """\
@@ -27,7 +28,7 @@ def add_subparser(subparsers) -> None:
         epilog=EPILOG, formatter_class=argparse.RawDescriptionHelpFormatter)
     add_link_args(p)
     p.add_argument("--json", action="store_true", help="print one JSON document")
-    p.add_argument("--pings", type=int, default=50, metavar="N",
+    p.add_argument("--pings", type=int_range(1, 100_000), default=50, metavar="N",
                    help="IDENTITY round trips of the link-health exchange (default 50)")
     p.set_defaults(func=run)
 

@@ -5,13 +5,15 @@ from __future__ import annotations
 
 import argparse
 
+from hil.argtypes import int_range
+
 
 def add_live_args(p: argparse.ArgumentParser) -> None:
     g = p.add_argument_group("live view")
     g.add_argument("--live", action="store_true",
                    help="serve the run live to Foxglove (Open connection -> Foxglove WebSocket "
                         "-> ws://127.0.0.1:PORT): the file's channels, as they are written")
-    g.add_argument("--live-port", type=int, default=None, metavar="PORT",
+    g.add_argument("--live-port", type=int_range(0, 65535), default=None, metavar="PORT",
                    help="port of the live view on 127.0.0.1 (default 8765)")
 
 

@@ -31,6 +31,7 @@ from hil.sim.plant import MotorFile, SimulatedGripper
 from hil.sim.samples import Sample
 
 STOP_COMPLETED = "completed"
+STOP_RECORDER_LOST = "recorder_lost"  # the reason of Trip.RECORDER_LOST
 # A contact search may overshoot its ramp's end by a little before it gives up.
 ZERO_TRAVEL_MARGIN_RAD = 0.1
 
@@ -237,7 +238,13 @@ class SimDirectBench:
                 # pace from the end of the first tick: it includes loading the compiled code
                 t_wall0 = time.monotonic() - period
             if k + 1 - start == block_n or k == n - 1 or code:
-                writer.write_block(log[start:k + 1])
+                try:
+                    writer.write_block(log[start:k + 1])
+                except OSError as exc:  # a full disk, a vanished device: nothing more kept
+                    t = k * period
+                    return (STOP_RECORDER_LOST, log[:k + 1],
+                            f"{STOP_RECORDER_LOST} at t = {t:.4f} s: the recording could not "
+                            f"be written: {exc.strerror or exc}")
                 start = k + 1
                 if pace:
                     ahead = (k + 1) * period - (time.monotonic() - t_wall0)
