@@ -110,14 +110,17 @@ def test_a_predicted_peak_trips_force_limit_before_the_rfob_reads_it():
     assert "predicted peak force 2.1" in sup.detail and "|f_rfob| = 1.95 Nm" in sup.detail
 
 
+# Refused at parse time with the job file's own ranges (JobSection.gap_rad,
+# ZeroSection.*), in argparse's one-line form.
 @pytest.mark.parametrize("argv, text", [
-    (["--gap-rad", "nan"], "error: --gap-rad: must be >= 0 and <= 3, got nan"),
-    (["--gap-rad", "3.5"], "error: --gap-rad: must be >= 0 and <= 3, got 3.5"),
+    (["--gap-rad", "nan"], "error: argument --gap-rad: must be a finite number >= 0 and <= 3, got 'nan'"),
+    (["--gap-rad", "3.5"], "error: argument --gap-rad: must be a finite number >= 0 and <= 3, got '3.5'"),
     (["--zero-force-nm", "30", "--gap-rad", "0.1"],
-     "error: --zero-force-nm: must be > 0 and <= 1, got 30.0"),
-    (["--zero-force-nm", "inf"], "error: --zero-force-nm: must be > 0 and <= 1, got inf"),
-    (["--zero-max-travel-rad", "nan"], "error: --zero-max-travel-rad: must be > 0 and <= 3"),
-    (["--zero-speed-rad-s", "0"], "error: --zero-speed-rad-s: must be > 0 and <= 5, got 0.0"),
+     "error: argument --zero-force-nm: must be a finite number > 0 and <= 1, got '30'"),
+    (["--zero-force-nm", "inf"], "error: argument --zero-force-nm: must be a finite number > 0 and <= 1, got 'inf'"),
+    (["--zero-max-travel-rad", "nan"],
+     "error: argument --zero-max-travel-rad: must be a finite number > 0 and <= 3, got 'nan'"),
+    (["--zero-speed-rad-s", "0"], "error: argument --zero-speed-rad-s: must be a finite number > 0 and <= 5, got '0'"),
 ])
 def test_zero_flags_have_the_job_files_bounds(argv, text, capsys):
     assert main(["zero", "--sample", "wood_blocks", *argv]) == 2
