@@ -154,12 +154,18 @@ class ParamId(IntEnum):
     POSITION_LIMIT_MAX_COUNTS = 0x04
     TELEMETRY_DIVIDER = 0x05
     HEARTBEAT_PERIOD_MS = 0x06
+    CONTROL_PERIOD_US = 0x07
     VENDOR_ID = 0x10
     PRODUCT_ID = 0x11
     SERIAL_NUMBER = 0x12
     FIRMWARE_VERSION = 0x13
     PROTOCOL_VERSION = 0x14
     ENCODER_COUNTS_PER_REV = 0x15
+    # simulation only (the simulated amplifier; a real one answers UNKNOWN_PARAM)
+    SIM_SAMPLE_INDEX = 0x20
+    SIM_SAMPLES_CRC32 = 0x21
+    SIM_RESET = 0x22
+    SIM_CONTACT_GAP_RAD = 0x23
 
 
 class ParamResult(IntEnum):

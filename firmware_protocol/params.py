@@ -68,6 +68,11 @@ PARAMS: dict[ParamId, ParamSpec] = {
             "HEARTBEAT period (0: off)",
         ),
         ParamSpec(
+            ParamId.CONTROL_PERIOD_US, "control_period_us", "us", 50, 10_000, 1000, False,
+            "period of the cyclic COMMAND / TELEMETRY exchange the device expects (its plant "
+            "step in lockstep); the host reads it at connect and refuses another rate",
+        ),
+        ParamSpec(
             ParamId.VENDOR_ID, "vendor_id", "", 0, 0xFFFF, 0x4D54, True, "vendor id",
         ),
         ParamSpec(
@@ -88,6 +93,27 @@ PARAMS: dict[ParamId, ParamSpec] = {
         ParamSpec(
             ParamId.ENCODER_COUNTS_PER_REV, "encoder_counts_per_rev", "counts", 1, INT32_MAX,
             6750, True, "encoder counts per motor revolution (MDH-4018: 6750)",
+        ),
+        ParamSpec(
+            ParamId.SIM_SAMPLE_INDEX, "sim_sample_index", "", 0, 255, 0, False,
+            "simulation only: the sample in the simulated gripper, as its index in the "
+            "samples file (file order); writing it puts a fresh plant with that sample in",
+        ),
+        ParamSpec(
+            ParamId.SIM_SAMPLES_CRC32, "sim_samples_crc32", "", 0, INT32_MAX, 0, True,
+            "simulation only: CRC-32 of the samples file (low 31 bits), so host and simulator "
+            "agree on what each index means",
+        ),
+        ParamSpec(
+            ParamId.SIM_RESET, "sim_reset", "", 0, 1, 0, False,
+            "simulation only: writing 1 puts the plant back in its start state (at rest, "
+            "open, position 0); reads 0",
+        ),
+        ParamSpec(
+            ParamId.SIM_CONTACT_GAP_RAD, "sim_contact_gap_rad", "rad", 0.0, 3.0, 0.0, False,
+            "simulation only: free travel before contact of the simulated plant (joint side); "
+            "writing it resets the plant",
+            scale=1e-6,
         ),
     )
 }

@@ -218,7 +218,8 @@ class AmplifierDriver:
         transport = open_transport(cfg)
         rate = rate_hz or cfg.rate_hz
         kwargs.setdefault("reply_timeout_s", cfg.reply_timeout_s)
-        kwargs.setdefault("telemetry_timeout_s", cfg.telemetry_timeout_periods / rate)
+        periods = cfg.timeouts.telemetry_timeout_periods or TELEMETRY_TIMEOUT_PERIODS
+        kwargs.setdefault("telemetry_timeout_s", periods / rate)
         try:
             return cls(transport, rate_hz=rate, **kwargs)  # type: ignore[arg-type]
         except BaseException:
@@ -254,6 +255,8 @@ class AmplifierDriver:
         # DISABLED is never applied; TELEMETRY_REQUEST makes the device answer it
         self._request_telemetry(seq=0)
         self._seq = self.telemetry.seq_echo
+        # one rate: the device's period is ours, or the run is refused before any ENABLE
+        self.agree_period()
         return ident
 
     def _no_answer(self, what: str) -> None:
@@ -533,7 +536,57 @@ class AmplifierDriver:
             raise UsageError(f"cannot write parameter {_pname(pid)}: {exc}") from None
         return self._param(MessageType.PARAM_WRITE, int(pid), payload)
 
+    def try_param(self, pid: ParamId | int, value: float | None = None
+                  ) -> tuple[ParamResult, float]:
+        """Read (``value`` None) or write one parameter; (result, value held), no raise on a
+        refusal: UNKNOWN_PARAM is how a device says it has no such parameter."""
+        if value is None:
+            kind, payload = MessageType.PARAM_READ, messages.encode(
+                MessageType.PARAM_READ, param_id=int(pid))
+        else:
+            kind = MessageType.PARAM_WRITE
+            try:
+                payload = messages.encode(kind, param_id=int(pid), value=value)
+            except EncodeError as exc:
+                raise UsageError(f"cannot write parameter {_pname(pid)}: {exc}") from None
+        result, held = self._param_reply(kind, int(pid), payload)
+        return ParamResult(result), held
+
+    def agree_period(self) -> None:
+        """Make sure the amplifier expects commands at our rate (CONTROL_PERIOD_US).
+
+        Asks it to follow when it differs (the simulated amplifier does, while DISABLED);
+        refuses with both rates and the fix when it cannot. A device without the parameter
+        (an older firmware) is taken at its word.
+        """
+        ours_us = round(self.period_s * 1e6)
+        result, theirs = self.try_param(ParamId.CONTROL_PERIOD_US)
+        if result == ParamResult.UNKNOWN_PARAM:
+            log.info("%s has no CONTROL_PERIOD_US: its rate cannot be checked", self._where())
+            return
+        if round(theirs) == ours_us:
+            return
+        result, theirs = self.try_param(ParamId.CONTROL_PERIOD_US, ours_us)
+        if result == ParamResult.OK and round(theirs) == ours_us:
+            return
+        amp_hz = 1e6 / theirs
+        raise IncompatibleDeviceError(
+            f"{self._where()} runs at {amp_hz:g} Hz (control period {theirs:g} us), the host "
+            f"at {1.0 / self.period_s:g} Hz and the amplifier cannot follow: pass --rate-hz "
+            f"{amp_hz:g} (or set rate_hz = {amp_hz:g} in the link file)")
+
     def _param(self, kind: MessageType, pid: int, payload: bytes) -> float:
+        result, value = self._param_reply(kind, pid, payload)
+        if result != ParamResult.OK:
+            name = ParamResult(result).name if result in ParamResult._value2member_map_ \
+                else str(result)
+            raise DriverError(
+                f"{self._where()}: {kind.name} {_pname(pid)} refused: "
+                f"{name.lower().replace('_', ' ')}"
+            )
+        return value
+
+    def _param_reply(self, kind: MessageType, pid: int, payload: bytes) -> tuple[int, float]:
         for _ in range(3):
             self.transport.send(kind, payload)
             deadline = self.clock() + self.reply_timeout_s
@@ -544,14 +597,7 @@ class AmplifierDriver:
                 rid, result, value = reply
                 if rid != pid:
                     continue  # the answer to an earlier, retried request
-                if result != ParamResult.OK:
-                    name = ParamResult(result).name if result in ParamResult._value2member_map_ \
-                        else str(result)
-                    raise DriverError(
-                        f"{self._where()}: {kind.name} {_pname(pid)} refused: "
-                        f"{name.lower().replace('_', ' ')}"
-                    )
-                return value
+                return result, value
         self._no_answer(f"no PARAM_RESPONSE to {kind.name} {_pname(pid)}")
         raise AssertionError("unreachable")
 

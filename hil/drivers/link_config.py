@@ -57,6 +57,23 @@ class SerialLinkConfig(StrictModel):
     low_latency: bool = True
 
 
+class LinkTimeouts(StrictModel):
+    """Timeouts a link file (``[timeouts]``) or a profile may override; None: not named.
+
+    The defaults and the simulated-link profile live in configs/safety.toml ``[link]``
+    (hil.runtime.config); the link file's section wins over both.
+    """
+
+    # host: no fresh telemetry for this many periods stops the run (driver and supervisor)
+    telemetry_timeout_periods: Annotated[float, Field(ge=1, le=10_000)] | None = None
+    # host: the echoed command sequence not advancing for this many periods
+    stale_sequence_periods: Annotated[float, Field(ge=1, le=10_000)] | None = None
+    # amplifier: command watchdog written at connect [ms]; 0 = the amplifier's own
+    amplifier_watchdog_ms: Annotated[float, Field(ge=0, le=1000)] | None = None
+    # host loop: late for this long in a row stops the run (scheduler.max_consecutive_late_s)
+    max_consecutive_late_s: Annotated[float, Field(gt=0, le=60)] | None = None
+
+
 class LinkConfig(StrictModel):
     """One host-to-amplifier link."""
 
@@ -64,8 +81,8 @@ class LinkConfig(StrictModel):
     kind: Literal["can", "serial"]
     node_id: Annotated[int, Field(ge=1, le=31)] = 1
     rate_hz: Annotated[float, Field(gt=0, le=20_000)] = 1000.0
-    # Host gives up on the link after this many command periods without telemetry.
-    telemetry_timeout_periods: Annotated[float, Field(ge=1, le=10_000)] = 3.0
+    # overrides of configs/safety.toml [link] (and its simulated profile) for this link
+    timeouts: LinkTimeouts = Field(default_factory=LinkTimeouts)
     # Wait for replies to non-cyclic requests (identity, state, parameters).
     reply_timeout_s: Annotated[float, Field(gt=0, le=30)] = 0.5
     # Poll for a reply this long before sleeping in the OS (0: sleep at once). A few

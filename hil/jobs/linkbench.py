@@ -12,18 +12,20 @@ link the amplifier is whatever answers on it (the real one, or ``hil sim-amp``).
 
 from __future__ import annotations
 
+from dataclasses import asdict
 from pathlib import Path
 
 import numpy as np
 
+from firmware_protocol.enums import ParamResult
 from firmware_protocol.params import ParamId
 from hil.drivers.amplifier import AmplifierDriver, Telemetry
 from hil.drivers.link_config import load_link, resolve_link_path
-from hil.errors import HilError, SafetyTripError, UsageError
+from hil.errors import SafetyTripError, UsageError
 from hil.jobs.simbench import ContactSearch, ZeroResult, ZeroSettings
 from hil.recording.buslog import BusLogger, LoggingBus
 from hil.runtime import records as R
-from hil.runtime.config import load_scheduler_config
+from hil.runtime.config import Timeouts, link_timeouts, load_safety_config, load_scheduler_config
 from hil.runtime.realtime import RealtimeSession
 from hil.runtime.run import BenchRun
 from hil.runtime.scheduler import STOP_OVERRUN, Scheduler
@@ -91,11 +93,11 @@ class LinkBench:
                                           rate_hz=rate_hz, channel=can_cfg.channel)
             self.driver = self.sim.driver(rate_hz=rate_hz)
         else:
-            if spec.gap_rad is not None:
-                raise UsageError("--gap-rad sets the simulated plant: only for the in-process "
-                                 "simulated bench or a virtual link")
             self.driver = AmplifierDriver.from_link(self.link, rate_hz=rate_hz)
+        # known at connect: the amplifier says whether it is simulated
         self.simulated = self.sim is not None
+        self.timeouts: Timeouts | None = None
+        self.sched_cfg = load_scheduler_config(spec.scheduler_path)
         if spec.bus_log is not None:
             bus = getattr(self.driver.transport, "bus", None)
             if bus is None:
@@ -110,28 +112,76 @@ class LinkBench:
                "link_path": str(resolve_link_path(self.spec.link)),
                "sample": {"name": self.spec.sample},
                "amplifier_watchdog_ms": self.spec.watchdog_ms,
-               "scheduler": load_scheduler_config(self.spec.scheduler_path).model_dump(
-                   mode="json")}
+               "scheduler": self.sched_cfg.model_dump(mode="json")}
         if self.sim is not None:
             cfg["amplifier"] = self.sim.config.model_dump()
+        if self.timeouts is not None:
+            cfg["timeouts"] = asdict(self.timeouts)
+            cfg["amplifier_watchdog_ms"] = self.watchdog_ms
         return cfg
 
     def connect(self) -> None:
-        """Identity check, then the amplifier's command watchdog if the job sets one."""
+        """Identity and rate check; on a simulated amplifier the sample, the contact gap
+        and a fresh plant; then one set of timeouts, the amplifier's watchdog among them."""
         drv = self.driver
-        if drv.identity is None:
-            drv.connect()
-            if self.spec.watchdog_ms is not None:
-                got = drv.write_param(ParamId.WATCHDOG_TIMEOUT_US,
-                                      round(self.spec.watchdog_ms * 1e3))
-                self.watchdog_ms = got / 1e3
+        if drv.identity is not None:
+            return
+        drv.connect()   # refuses another rate (CONTROL_PERIOD_US) before anything else
+        if self.sim is None:
+            result, crc = drv.try_param(ParamId.SIM_SAMPLES_CRC32)
+            if result == ParamResult.OK:
+                self.simulated = True
+                self._set_up_simulation(int(crc))
+            elif self.spec.gap_rad is not None:
+                raise UsageError(f"--gap-rad sets the simulated plant; the amplifier on "
+                                 f"{self.label} is real (it has no simulation parameters)")
+        safety = load_safety_config(self.spec.safety_path)
+        self.timeouts = t = link_timeouts(safety, self.sched_cfg, self.link.timeouts,
+                                          simulated=self.simulated)
+        _, self.sched_cfg = t.apply(safety, self.sched_cfg)
+        drv.telemetry_timeout_s = t.telemetry_timeout_periods / self.rate_hz
+        watchdog_ms = self.spec.watchdog_ms if self.spec.watchdog_ms is not None \
+            else t.amplifier_watchdog_ms
+        if watchdog_ms:
+            got = drv.write_param(ParamId.WATCHDOG_TIMEOUT_US, round(watchdog_ms * 1e3))
+            self.watchdog_ms = got / 1e3
+        else:
+            self.watchdog_ms = drv.read_param(ParamId.WATCHDOG_TIMEOUT_US) / 1e3
+
+    def _set_up_simulation(self, amp_crc: int) -> None:
+        """One object: the simulated amplifier gets the host's sample (same samples file,
+        checked by CRC) and gap, which also puts a fresh plant in (a known start state)."""
+        from hil.sim.plant import load_plant_config
+        from hil.sim.samples import load_samples
+        from hil.sim.simplant import samples_crc32
+
+        spec, drv = self.spec, self.driver
+        samples = load_samples(spec.samples_path)
+        if spec.sample is None:
+            raise UsageError(f"the amplifier on {self.label} is simulated: name the sample in "
+                             f"it with --sample (one of: {', '.join(samples)})")
+        if spec.sample not in samples:
+            raise UsageError(f"no sample named {spec.sample!r} in {spec.samples_path} (known: "
+                             f"{', '.join(samples)})")
+        ours = samples_crc32(spec.samples_path)
+        if ours != amp_crc:
+            raise UsageError(f"the simulated amplifier on {self.label} reads another samples "
+                             f"file (CRC-32 {amp_crc:#010x}, ours {spec.samples_path} "
+                             f"{ours:#010x}): start it with --samples {spec.samples_path}")
+        gap = spec.gap_rad if spec.gap_rad is not None else \
+            load_plant_config(spec.motor_path).plant.contact_gap_rad
+        drv.write_param(ParamId.SIM_CONTACT_GAP_RAD, float(gap))
+        drv.write_param(ParamId.SIM_SAMPLE_INDEX, list(samples).index(spec.sample))
+        drv.write_param(ParamId.SIM_RESET, 1)
+        # the new plant is at rest at 0: read the start position again
+        drv.connect()
 
     def zero(self, settings: ZeroSettings, gains) -> ZeroResult:
         """Close slowly until contact, paced by the runtime's scheduler under the same
         real-time set-up as a run; the torque is off afterwards, however it ends."""
         drv = self.driver
         self.connect()
-        sched_cfg = load_scheduler_config(self.spec.scheduler_path)
+        sched_cfg = self.sched_cfg
         # the compiled controller loads before the amplifier is enabled (its watchdog runs)
         search = ContactSearch(settings, gains, self.rate_hz, drv.telemetry.position_rad)
         search.warm_up()
@@ -174,11 +224,12 @@ class LinkBench:
         Returns (stop reason, the run's log, the RunResult).
         """
         self.connect()
+        safety, _ = self.timeouts.apply(safety, self.sched_cfg)
         sup = Supervisor(safety, self.rate_hz)
         driver = ZeroedDriver(self.driver, self.offset_rad) if self.offset_rad else self.driver
         run = BenchRun(driver, ctrl, rate_hz=self.rate_hz, duration_s=None, supervisor=sup,
                        recorder=writer, link=self.link,
-                       scheduler_cfg=load_scheduler_config(self.spec.scheduler_path),
+                       scheduler_cfg=self.sched_cfg,
                        # the runtime's RMSE for the quantity the run is judged on only
                        reference_position_rad=writer.ref_x if quantity == "position" else None,
                        reference_force_nm=writer.ref_f if quantity == "force" else None,
@@ -209,8 +260,12 @@ def _with_channel(link, channel: str | None):
 
 
 def open_link_bench(spec, rate_hz: float) -> tuple[LinkBench, dict]:
+    """Open and connect: a wrong rate, sample or samples file is refused here, before
+    any file is written or the amplifier enabled."""
+    bench = LinkBench(spec, rate_hz)
     try:
-        bench = LinkBench(spec, rate_hz)
-    except HilError:
+        bench.connect()
+    except BaseException:
+        bench.close()
         raise
     return bench, bench.config()

@@ -34,7 +34,8 @@ from hil.sim.samples import DEFAULT_SAMPLES_PATH
 
 class JobSection(StrictModel):
     link: str = SIM_LINK
-    rate_hz: Annotated[float, Field(ge=100, le=20_000)] = 2000.0
+    # default: the link file's rate_hz over a link, 2000 Hz on the in-process bench
+    rate_hz: Annotated[float, Field(ge=100, le=20_000)] | None = None
     duration_s: Annotated[float, Field(gt=0, le=3600)] = 10.0
     sample: str | None = None
     seed: Annotated[int, Field(ge=0)] = 0
@@ -88,7 +89,8 @@ def add_bench_args(p: argparse.ArgumentParser, *, rate: bool = True,
     g.add_argument("--pace", action="store_true",
                    help="simulated bench: run at wall-clock speed instead of as fast as possible")
     if rate:
-        g.add_argument("--rate-hz", type=float, help="loop rate (default 2000)")
+        g.add_argument("--rate-hz", type=float, help="loop rate (default: the link file's "
+                       "rate_hz; 2000 on the in-process simulated bench)")
     if duration:
         g.add_argument("--duration-s", type=float, help="length of the command (default 10)")
     z = p.add_argument_group("contact zeroing")
@@ -143,8 +145,24 @@ def zero_settings(args: argparse.Namespace, jf: JobFile, *, always: bool = False
     ).check()
 
 
+SIM_DIRECT_RATE_HZ = 2000.0
+
+
+def default_rate_hz(link: str | None) -> float:
+    """The loop rate when neither --rate-hz nor the job file names one: the link file's
+    ``rate_hz`` over a link (one rate for every tool on it), 2000 Hz on the in-process bench."""
+    if link is None or link == SIM_LINK:
+        return SIM_DIRECT_RATE_HZ
+    from hil.drivers.link_config import load_link
+
+    return load_link(link).rate_hz
+
+
 def rate_duration(args: argparse.Namespace, jf: JobFile) -> tuple[float, float]:
     rate = getattr(args, "rate_hz", None)
+    if rate is None:
+        rate = jf.job.rate_hz
+    if rate is None:
+        rate = default_rate_hz(getattr(args, "link", None) or jf.job.link)
     dur = getattr(args, "duration_s", None)
-    return (rate if rate is not None else jf.job.rate_hz,
-            dur if dur is not None else jf.job.duration_s)
+    return rate, dur if dur is not None else jf.job.duration_s

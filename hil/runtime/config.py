@@ -7,6 +7,7 @@ the dotted key and the allowed range. Every value can be overridden per run with
 
 from __future__ import annotations
 
+from dataclasses import dataclass
 from enum import StrEnum
 from pathlib import Path
 from typing import Annotated, Literal, TypeVar
@@ -14,6 +15,7 @@ from typing import Annotated, Literal, TypeVar
 from pydantic import Field
 
 from hil.config import CONFIG_DIR, StrictModel, read_toml, validate
+from hil.drivers.link_config import LinkTimeouts
 from hil.errors import ConfigError
 
 SCHEDULER_TOML = CONFIG_DIR / "scheduler.toml"
@@ -90,11 +92,64 @@ class LimitsConfig(StrictModel):
         return self
 
 
+def _simulated_profile() -> LinkTimeouts:
+    return LinkTimeouts(telemetry_timeout_periods=1000.0, stale_sequence_periods=1000.0,
+                        amplifier_watchdog_ms=1000.0, max_consecutive_late_s=5.0)
+
+
 class LinkWatchConfig(StrictModel):
-    """``[link]``: telemetry timeout and stale-sequence detection."""
+    """``[link]``: telemetry timeout, stale-sequence detection, the amplifier's watchdog;
+    ``[link.simulated]``: the profile used when the amplifier says it is simulated."""
 
     telemetry_timeout_periods: Annotated[float, Field(ge=1, le=10_000)] = 3.0
     stale_sequence_periods: Annotated[float, Field(ge=1, le=10_000)] = 3.0
+    amplifier_watchdog_ms: Annotated[float, Field(ge=0, le=1000)] = 0.0
+    simulated: LinkTimeouts = Field(default_factory=_simulated_profile)
+
+
+@dataclass(frozen=True)
+class Timeouts:
+    """The timeouts one run uses, each with where it came from."""
+
+    telemetry_timeout_periods: float
+    stale_sequence_periods: float
+    amplifier_watchdog_ms: float        # 0: the amplifier's own
+    max_consecutive_late_s: float
+    profile: str                        # "strict", "simulated", plus "+ link file"
+
+    def apply(self, safety: SafetyConfig, sched: SchedulerConfig
+              ) -> tuple[SafetyConfig, SchedulerConfig]:
+        link = safety.link.model_copy(update={
+            "telemetry_timeout_periods": self.telemetry_timeout_periods,
+            "stale_sequence_periods": self.stale_sequence_periods,
+            "amplifier_watchdog_ms": self.amplifier_watchdog_ms})
+        loop = sched.scheduler.model_copy(
+            update={"max_consecutive_late_s": self.max_consecutive_late_s})
+        return (safety.model_copy(update={"link": link}),
+                sched.model_copy(update={"scheduler": loop}))
+
+
+def link_timeouts(safety: SafetyConfig, sched: SchedulerConfig, link_file: LinkTimeouts | None,
+                  *, simulated: bool) -> Timeouts:
+    """One set of timeouts: safety.toml [link] (strict, for a real amplifier), its
+    [link.simulated] profile when the amplifier is simulated, then the link file's
+    [timeouts]. One knob per quantity; the scheduler's late limit joins them."""
+    vals = {"telemetry_timeout_periods": safety.link.telemetry_timeout_periods,
+            "stale_sequence_periods": safety.link.stale_sequence_periods,
+            "amplifier_watchdog_ms": safety.link.amplifier_watchdog_ms,
+            "max_consecutive_late_s": sched.scheduler.max_consecutive_late_s}
+    profile = "strict"
+    layers = [safety.link.simulated] if simulated else []
+    if simulated:
+        profile = "simulated"
+    if link_file is not None and any(v is not None for v in link_file.model_dump().values()):
+        layers.append(link_file)
+        profile += " + link file"
+    for layer in layers:
+        for k, v in layer.model_dump().items():
+            if v is not None:
+                vals[k] = v
+    return Timeouts(profile=profile, **vals)
 
 
 class EstimatorWatchConfig(StrictModel):
@@ -138,6 +193,8 @@ __all__ = [
     "LinkWatchConfig",
     "EstimatorWatchConfig",
     "SafetyConfig",
+    "Timeouts",
+    "link_timeouts",
     "load_scheduler_config",
     "load_safety_config",
 ]

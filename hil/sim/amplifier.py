@@ -61,7 +61,7 @@ from firmware_protocol.fastcodec import (
 from firmware_protocol.params import PARAMS
 from firmware_protocol.state_machine import next_state
 from firmware_protocol.version import PROTOCOL_VERSION_MAJOR, PROTOCOL_VERSION_MINOR
-from hil.sim.amp_config import AmplifierConfig
+from hil.sim.amp_config import AmplifierConfig, default_watchdog_s
 from hil.sim.faults import FaultInjection
 
 COUNTS_PER_REV = 6750
@@ -82,6 +82,8 @@ _SEQ_HALF = SEQ_MODULUS // 2
 _encode_heartbeat = ENCODERS[MessageType.HEARTBEAT]
 _encode_fault_report = ENCODERS[MessageType.FAULT_REPORT]
 _encode_identity = ENCODERS[MessageType.IDENTITY]
+_PLANT_PARAMS = frozenset(int(p) for p in (ParamId.CONTROL_PERIOD_US, ParamId.SIM_SAMPLE_INDEX,
+                                            ParamId.SIM_RESET, ParamId.SIM_CONTACT_GAP_RAD))
 
 
 class Plant(Protocol):
@@ -112,9 +114,14 @@ class SimulatedAmplifier:
         clock: Callable[[], float] = time.perf_counter,
         protocol_major: int = PROTOCOL_VERSION_MAJOR,
         protocol_minor: int = PROTOCOL_VERSION_MINOR,
+        plant_factory: Any = None,
     ) -> None:
         self.cfg = cfg = config or AmplifierConfig()
         self.plant = plant
+        # hil.sim.simplant.PlantFactory: with one, the period and the simulation-only
+        # parameters (sample, reset, contact gap) can be written; without, they are fixed
+        self.plant_factory = plant_factory
+        self._watchdog_follows_period = cfg.watchdog_timeout_s == 0
         self.time_mode = time_mode or cfg.time_mode
         if self.time_mode not in ("lockstep", "realtime"):
             raise ValueError(f"time_mode must be 'lockstep' or 'realtime', got {self.time_mode!r}")
@@ -137,6 +144,17 @@ class SimulatedAmplifier:
         self.params[ParamId.SERIAL_NUMBER] = cfg.serial_number & 0x7FFFFFFF
         self.params[ParamId.PROTOCOL_VERSION] = protocol_major * 256 + protocol_minor
         self.params[ParamId.ENCODER_COUNTS_PER_REV] = COUNTS_PER_REV
+        self.params[ParamId.CONTROL_PERIOD_US] = self.period_us
+        sim_ids = (ParamId.SIM_SAMPLE_INDEX, ParamId.SIM_SAMPLES_CRC32, ParamId.SIM_RESET,
+                   ParamId.SIM_CONTACT_GAP_RAD)
+        if plant_factory is None:
+            for pid in sim_ids:  # a device without them answers UNKNOWN_PARAM, as real firmware
+                del self.params[int(pid)]
+        else:
+            self.params[ParamId.SIM_SAMPLE_INDEX] = plant_factory.index
+            self.params[ParamId.SIM_SAMPLES_CRC32] = plant_factory.crc32
+            self.params[ParamId.SIM_RESET] = 0
+            self.params[ParamId.SIM_CONTACT_GAP_RAD] = plant_factory.gap_rad
         self._apply_params()
         # state
         self.state = DeviceState.DISABLED
@@ -340,7 +358,7 @@ class SimulatedAmplifier:
         d = messages.decode(MessageType.PARAM_WRITE, payload)
         pid, value = int(d["param_id"]), d["value"]
         spec = PARAMS.get(pid)  # type: ignore[call-overload]
-        if spec is None:
+        if spec is None or pid not in self.params:
             self._param_reply(pid, ParamResult.UNKNOWN_PARAM, value)
         elif spec.read_only:
             self._param_reply(pid, ParamResult.READ_ONLY, self.params[pid])
@@ -348,10 +366,50 @@ class SimulatedAmplifier:
             self._param_reply(pid, ParamResult.NOT_WHILE_ENABLED, self.params[pid])
         elif not spec.lo <= value <= spec.hi:  # the decoder already range-checks; kept as a net
             self._param_reply(pid, ParamResult.OUT_OF_RANGE, self.params[pid])
+        elif pid in _PLANT_PARAMS:
+            self._write_plant_param(pid, value)
         else:
             self.params[pid] = value
+            if pid == ParamId.WATCHDOG_TIMEOUT_US:
+                self._watchdog_follows_period = False
             self._apply_params()
             self._param_reply(pid, ParamResult.OK, value)
+
+    def _write_plant_param(self, pid: int, value: float) -> None:
+        """Period and simulation-only parameters: each write puts a fresh plant in."""
+        fac = self.plant_factory
+        if fac is None:
+            # a fixed period (what real firmware with one rate would answer)
+            if value == self.params[pid]:
+                self._param_reply(pid, ParamResult.OK, value)
+            else:
+                self._param_reply(pid, ParamResult.READ_ONLY, self.params[pid])
+            return
+        if pid == ParamId.SIM_SAMPLE_INDEX:
+            if value >= len(fac.names):
+                self._param_reply(pid, ParamResult.OUT_OF_RANGE, self.params[pid])
+                return
+            fac.index = int(value)
+        elif pid == ParamId.SIM_CONTACT_GAP_RAD:
+            fac.gap_rad = float(value)
+        elif pid == ParamId.CONTROL_PERIOD_US:
+            self._set_period_us(int(value))
+        if pid != ParamId.SIM_RESET:
+            self.params[pid] = value
+        self.plant = fac.build(1e6 / self.period_us)
+        self.count = self.plant.encoder_count
+        self._frozen_torque_s = 0.0
+        self._param_reply(pid, ParamResult.OK, value)
+
+    def _set_period_us(self, period_us: int) -> None:
+        self.period_us = period_us
+        self.period_s = period_us * 1e-6
+        self._max_catch_up = max(1, round(MAX_CATCH_UP_S / self.period_s))
+        self._next_step_wall = self.clock() + self.period_s
+        if self._watchdog_follows_period:
+            self.params[ParamId.WATCHDOG_TIMEOUT_US] = round(
+                min(default_watchdog_s(self.period_s), 1.0) * 1e6)
+            self._apply_params()
 
     def _param_reply(self, pid: int, result: ParamResult, value: float) -> None:
         self._emit(

@@ -37,7 +37,11 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--bitrate", type=int, default=1_000_000,
                    help="slcan: bitrate of the simulated bus [bit/s] (the host must select it)")
     p.add_argument("--config", default=None, help="amplifier config (default configs/amplifier.toml)")
-    p.add_argument("--sample", default="hard_springs", help="Table 2 sample in the gripper")
+    p.add_argument("--sample", default="hard_springs",
+                   help="Table 2 sample in the gripper at start (a host on a simulated link "
+                        "sets the one its --sample names)")
+    p.add_argument("--samples", default=None,
+                   help="samples file (default: the packaged configs/samples/table2.toml)")
     p.add_argument("--seed", type=int, default=0, help="plant noise seed")
     p.add_argument("--node-id", type=int, default=None, help="node id (default from config)")
     p.add_argument("--time-mode", choices=("lockstep", "realtime"), default=None)
@@ -64,7 +68,7 @@ def _amplifier(args: argparse.Namespace):  # -> SimulatedAmplifier
     from hil.sim.amp_config import load_amplifier_config
     from hil.sim.amplifier import SimulatedAmplifier
     from hil.sim.faults import FaultInjection
-    from hil.sim.inprocess import make_gripper
+    from hil.sim.simplant import PlantFactory
 
     cfg = load_amplifier_config(args.config)
     update: dict[str, Any] = {}
@@ -89,12 +93,13 @@ def _amplifier(args: argparse.Namespace):  # -> SimulatedAmplifier
         cfg = validate(AmplifierConfig, {**cfg.model_dump(), **update}, "command line")
     inject = FaultInjection.parse(args.inject)
     # compile the plant before announcing readiness (numba caches, but the first call loads)
-    make_gripper(args.sample, cfg.rate_hz, args.seed).step(0.0)
-    plant = make_gripper(args.sample, cfg.rate_hz, args.seed)
+    factory = PlantFactory(args.sample, samples_path=args.samples, seed=args.seed)
+    factory.build(cfg.rate_hz).step(0.0)
+    plant = factory.build(cfg.rate_hz)
     kw: dict[str, Any] = {}
     if args.protocol_major is not None:
         kw["protocol_major"] = args.protocol_major
-    return SimulatedAmplifier(plant, cfg, inject=inject, **kw)
+    return SimulatedAmplifier(plant, cfg, inject=inject, plant_factory=factory, **kw)
 
 
 class _GarbagePort:
@@ -219,7 +224,8 @@ def run(args: argparse.Namespace) -> int:
     print(address, flush=True)
     print(
         f"sim-amp: {port.description}; node {amp.cfg.node_id}, {amp.time_mode}, "
-        f"{amp.cfg.rate_hz:g} Hz, watchdog {amp.watchdog_s * 1e3:g} ms, sample {args.sample}",
+        f"{amp.cfg.rate_hz:g} Hz, watchdog {amp.watchdog_s * 1e3:g} ms, sample {args.sample} (the host may set "
+        "rate, sample and watchdog)",
         file=sys.stderr,
         flush=True,
     )
