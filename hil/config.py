@@ -9,7 +9,9 @@ Models forbid unknown keys so a misspelled key is an error, not a silent default
 
 from __future__ import annotations
 
+import os
 import tomllib
+from importlib import resources
 from pathlib import Path
 from typing import Any, TypeVar
 
@@ -18,7 +20,47 @@ from pydantic import BaseModel, ConfigDict, ValidationError
 
 from hil.errors import ConfigError
 
-CONFIG_DIR = Path(__file__).resolve().parent.parent / "configs"
+# The packaged defaults (package data: hil/configs is the layout's configs/ folder), a real
+# directory in a wheel, an editable install and a checkout alike.
+CONFIG_DIR = Path(str(resources.files("hil").joinpath("configs")))
+APP_NAME = "hil-gripper"
+
+
+def config_roots() -> list[tuple[str, Path]]:
+    """Where link, job, safety and scheduler files are looked for, first match wins:
+    the current directory, ``$HIL_CONFIG_DIR``, the user's config directory
+    (platformdirs), the packaged defaults. Each root has the packaged layout
+    (``safety.toml``, ``links/NAME.toml``, ``jobs/NAME.toml``)."""
+    import platformdirs
+
+    roots = [("current directory", Path.cwd())]
+    env = os.environ.get("HIL_CONFIG_DIR")
+    if env:
+        roots.append(("$HIL_CONFIG_DIR", Path(env)))
+    roots.append(("user config dir", Path(platformdirs.user_config_dir(APP_NAME))))
+    roots.append(("packaged defaults", CONFIG_DIR))
+    return roots
+
+
+def find_config(relpath: str) -> tuple[Path, str]:
+    """(path, which root) of the first ``relpath`` along :func:`config_roots`; the packaged
+    path (which may not exist) if none has it."""
+    for label, root in config_roots():
+        p = root / relpath
+        if p.is_file():
+            return p, label
+    return CONFIG_DIR / relpath, "packaged defaults"
+
+
+def config_names(subdir: str) -> dict[str, tuple[Path, str]]:
+    """Every ``subdir/NAME.toml`` found along the search path: NAME -> (path, root)."""
+    found: dict[str, tuple[Path, str]] = {}
+    for label, root in config_roots():
+        d = root / subdir
+        if d.is_dir():
+            for f in sorted(d.glob("*.toml")):
+                found.setdefault(f.stem, (f, label))
+    return found
 
 M = TypeVar("M", bound=BaseModel)
 

@@ -29,7 +29,7 @@ from typing import Annotated, Literal
 
 from pydantic import Field
 
-from hil.config import CONFIG_DIR, StrictModel, read_toml, validate
+from hil.config import CONFIG_DIR, StrictModel, config_names, read_toml, validate
 from hil.errors import ConfigError
 
 LINKS_DIR = CONFIG_DIR / "links"
@@ -97,14 +97,15 @@ class LinkConfig(StrictModel):
 
 
 def resolve_link_path(name_or_path: str | Path) -> Path:
-    """``"virtual"`` -> ``configs/links/virtual.toml``; a path is returned as is."""
+    """``"virtual"`` -> ``links/virtual.toml`` of the first config root that has it (./,
+    $HIL_CONFIG_DIR, the user config dir, the packaged defaults); a path is returned as is."""
     p = Path(name_or_path)
     if p.suffix == ".toml" or p.exists():
         return p
-    candidate = LINKS_DIR / f"{name_or_path}.toml"
-    if candidate.exists():
-        return candidate
-    known = ", ".join(sorted(f.stem for f in LINKS_DIR.glob("*.toml")))
+    found = config_names("links")
+    if str(name_or_path) in found:
+        return found[str(name_or_path)][0]
+    known = ", ".join(sorted(found))
     raise ConfigError(f"no link config named '{name_or_path}' (known: {known}; or give a path)")
 
 

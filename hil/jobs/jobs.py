@@ -57,6 +57,8 @@ class BenchSpec:
     bus_log: Path | None = None
     channel: str | None = None      # overrides the link's CAN channel / serial URL
     watchdog_ms: float | None = None  # sets the amplifier's command watchdog (links only)
+    # --interface, --bitrate, --can-option, ... (hil.drivers.link_config.link_from_args)
+    link_flags: dict = field(default_factory=dict)
 
     @property
     def simulated_direct(self) -> bool:

@@ -12,6 +12,7 @@ link the amplifier is whatever answers on it (the real one, or ``hil sim-amp``).
 
 from __future__ import annotations
 
+import argparse
 from dataclasses import asdict
 from pathlib import Path
 
@@ -20,8 +21,9 @@ import numpy as np
 from firmware_protocol.enums import ParamResult
 from firmware_protocol.params import ParamId
 from hil.drivers.amplifier import AmplifierDriver, Telemetry
-from hil.drivers.link_config import load_link, resolve_link_path
+from hil.drivers.link_config import link_from_args, load_link, resolve_link_path
 from hil.errors import SafetyTripError, UsageError
+from hil.jobs.options import LINK_FLAGS
 from hil.jobs.simbench import ContactSearch, ZeroResult, ZeroSettings
 from hil.recording.buslog import BusLogger, LoggingBus
 from hil.runtime import records as R
@@ -69,7 +71,7 @@ class LinkBench:
     def __init__(self, spec, rate_hz: float):
         self.rate_hz = float(rate_hz)
         path = resolve_link_path(spec.link)
-        self.link = _with_channel(load_link(path), spec.channel)
+        self.link = _with_channel(_with_flags(spec), spec.channel)
         self.label = f"{Path(path).stem} ({self.link.name})" if self.link.name else Path(path).stem
         self.spec = spec
         self.offset_rad = 0.0
@@ -248,6 +250,17 @@ class LinkBench:
             finally:
                 if self.bus_logger is not None:
                     self.bus_logger.close()
+
+
+def _with_flags(spec):
+    """The link file with the command line's link flags applied (as link_from_args does)."""
+    if not spec.link_flags:
+        return load_link(spec.link)
+    ns = argparse.Namespace(link=spec.link, channel=None, rate_hz=None, serial=None,
+                            can_option=[], **{f: None for f in LINK_FLAGS})
+    for k, v in spec.link_flags.items():
+        setattr(ns, k, v)
+    return link_from_args(ns)
 
 
 def _with_channel(link, channel: str | None):

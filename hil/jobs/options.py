@@ -68,6 +68,14 @@ def add_bench_args(p: argparse.ArgumentParser, *, rate: bool = True,
     g.add_argument("--channel", metavar="CHANNEL",
                    help="override the link's CAN channel or serial URL (e.g. the pty path "
                         "'hil sim-amp' printed)")
+    g.add_argument("--interface", help="override the link's python-can interface")
+    g.add_argument("--bitrate", type=int, help="override the link's CAN bitrate [bit/s]")
+    g.add_argument("--fd", action="store_true", default=None, help="CAN FD")
+    g.add_argument("--data-bitrate", type=int, help="CAN FD data bitrate [bit/s]")
+    g.add_argument("--can-option", action="append", default=[], metavar="KEY=VALUE",
+                   help="extra python-can interface argument (repeatable), e.g. port=29537")
+    g.add_argument("--baudrate", type=int, help="override a serial link's baud rate")
+    g.add_argument("--node-id", type=int, help="amplifier node id")
     g.add_argument("--sample", metavar="NAME",
                    help="simulated sample (configs/samples/table2.toml), or the real object's label")
     g.add_argument("--samples", type=Path, metavar="FILE", default=DEFAULT_SAMPLES_PATH,
@@ -109,6 +117,22 @@ def job_file(args: argparse.Namespace) -> JobFile:
     return load(JobFile, args.config) if args.config else JobFile()
 
 
+LINK_FLAGS = ("interface", "bitrate", "fd", "data_bitrate", "baudrate", "node_id")
+
+
+def _link_flags(args: argparse.Namespace, link: str) -> dict:
+    flags = {f: getattr(args, f, None) for f in LINK_FLAGS if getattr(args, f, None) is not None}
+    if getattr(args, "can_option", None):
+        flags["can_option"] = list(args.can_option)
+    if flags and link == SIM_LINK:
+        from hil.errors import UsageError
+
+        names = ", ".join("--" + f.replace("_", "-") for f in flags)
+        raise UsageError(f"{names}: these change a link; give a --link too (e.g. --link "
+                         "socketcand), the in-process simulated bench has none")
+    return flags
+
+
 def bench_spec(args: argparse.Namespace, jf: JobFile) -> BenchSpec:
     j = jf.job
     link = args.link or j.link
@@ -125,6 +149,7 @@ def bench_spec(args: argparse.Namespace, jf: JobFile) -> BenchSpec:
         seed=args.seed if args.seed is not None else j.seed,
         pace=bool(args.pace),
         gap_rad=args.gap_rad if args.gap_rad is not None else j.gap_rad,
+        link_flags=_link_flags(args, link),
     )
 
 

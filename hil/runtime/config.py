@@ -14,7 +14,7 @@ from typing import Annotated, Literal, TypeVar
 
 from pydantic import Field
 
-from hil.config import CONFIG_DIR, StrictModel, read_toml, validate
+from hil.config import CONFIG_DIR, StrictModel, find_config, read_toml, validate
 from hil.drivers.link_config import LinkTimeouts
 from hil.errors import ConfigError
 
@@ -167,20 +167,20 @@ class SafetyConfig(StrictModel):
     estimator: EstimatorWatchConfig = Field(default_factory=EstimatorWatchConfig)
 
 
-def _load_whole(model: type[M], path: str | Path | None, default: Path) -> M:
-    p = Path(path) if path is not None else default
-    return validate(model, read_toml(p), p)
+def _load_whole(model: type[M], path: str | Path | None, name: str) -> tuple[M, Path]:
+    p = Path(path) if path is not None else find_config(name)[0]
+    return validate(model, read_toml(p), p), p
 
 
 def load_scheduler_config(path: str | Path | None = None) -> SchedulerConfig:
-    """Load ``configs/scheduler.toml`` (or ``path``)."""
-    return _load_whole(SchedulerConfig, path, SCHEDULER_TOML)
+    """Load ``path``, or ``scheduler.toml`` from the config search path (hil.config)."""
+    return _load_whole(SchedulerConfig, path, "scheduler.toml")[0]
 
 
 def load_safety_config(path: str | Path | None = None) -> SafetyConfig:
-    """Load ``configs/safety.toml`` (or ``path``)."""
-    cfg = _load_whole(SafetyConfig, path, SAFETY_TOML)
-    cfg.limits.check(path if path is not None else SAFETY_TOML)
+    """Load ``path``, or ``safety.toml`` from the config search path (hil.config)."""
+    cfg, p = _load_whole(SafetyConfig, path, "safety.toml")
+    cfg.limits.check(p)
     return cfg
 
 
