@@ -18,6 +18,7 @@ import shutil
 import signal
 import subprocess
 import sys
+import tempfile
 import time
 from pathlib import Path
 
@@ -66,10 +67,11 @@ class SimAmp:
     """`hil sim-amp --serve KIND` in its own process; the address it prints."""
 
     def __init__(self, serve: str):
+        self.err = tempfile.TemporaryFile()  # a pipe nobody reads could fill and stall it
         self.proc = subprocess.Popen([HIL, "sim-amp", "--serve", serve],
-                                     stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+                                     stdout=subprocess.PIPE, stderr=self.err, text=True)
         self.address = self.proc.stdout.readline().strip()
-        assert self.address, self.proc.stderr.read()
+        assert self.address, self.proc.wait(timeout=10)
 
     def close(self) -> None:
         self.proc.send_signal(signal.SIGTERM)

@@ -24,6 +24,7 @@ SUBCOMMANDS: dict[str, str] = {
     "sim-amp": "tools.sim_amp",
     "bus-budget": "tools.bus_budget",
     "protocol": "tools.protocol",
+    "config": "tools.config_cmd",
 }
 
 

@@ -114,7 +114,17 @@ def add_bench_args(p: argparse.ArgumentParser, *, rate: bool = True,
 
 
 def job_file(args: argparse.Namespace) -> JobFile:
-    return load(JobFile, args.config) if args.config else JobFile()
+    """``--config PATH``, or ``--config NAME``: ``jobs/NAME.toml`` along the search path."""
+    if not args.config:
+        return JobFile()
+    path = Path(args.config)
+    if not path.exists() and path.suffix != ".toml":
+        from hil.config import config_names
+
+        found = config_names("jobs")
+        if str(args.config) in found:
+            path = found[str(args.config)][0]
+    return load(JobFile, path)
 
 
 LINK_FLAGS = ("interface", "bitrate", "fd", "data_bitrate", "baudrate", "node_id")
