@@ -159,3 +159,44 @@ def test_serial_server_frames_and_rejects_bad_crc():
     finally:
         os.close(host)
         server.close()
+
+
+def test_slcan_over_tcp_second_client_is_turned_away():
+    """A second local client must not take over the SLCAN-over-TCP link (issue 11)."""
+    import socket as _socket
+    import time as _time
+
+    from hil.sim.slcan_server import SlcanServer
+
+    srv = SlcanServer(1, tcp=True)
+    host, port = srv.pty.host, srv.pty.port
+    first = _socket.create_connection((host, port), timeout=2)
+    try:
+        def pump_until(cond, what):
+            deadline = _time.monotonic() + 5
+            while _time.monotonic() < deadline:
+                srv.read_frames()
+                if cond():
+                    return
+                _time.sleep(0.005)
+            raise AssertionError(what)
+
+        pump_until(lambda: srv.pty.client is not None, "first client not accepted")
+        second = _socket.create_connection((host, port), timeout=2)
+        pump_until(lambda: srv.pty.refused == 1, "second client not refused")
+        assert second.recv(16) == b""     # closed at once, never served
+        second.close()
+        first.sendall(b"V\r")
+        got = b""
+        deadline = _time.monotonic() + 5
+        while not got.endswith(b"\r") and _time.monotonic() < deadline:
+            srv.read_frames()
+            first.settimeout(0.01)
+            try:
+                got += first.recv(64)
+            except TimeoutError:
+                pass
+        assert got == b"V1013\r"          # the first client still owns the link
+    finally:
+        first.close()
+        srv.close()

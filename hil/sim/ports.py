@@ -22,6 +22,7 @@ from __future__ import annotations
 import os
 import select
 import socket
+import sys
 import threading
 import time
 import tty
@@ -139,6 +140,9 @@ class PtyPair:
         self.path = os.ttyname(self.slave_fd)
         self.overflowed = 0  # bytes dropped because nobody read the slave side
 
+    def fds(self) -> list[int]:
+        return [self.master_fd]
+
     def read(self) -> bytes:
         try:
             return os.read(self.master_fd, 65536)
@@ -177,7 +181,9 @@ class PtyPair:
 class TcpStream:
     """A byte stream on 127.0.0.1 with the interface of :class:`PtyPair`: what a network
     serial adapter (ser2net, an ESP32 bridge) offers, opened by pyserial as
-    ``socket://HOST:PORT``. One client at a time; a new one replaces the old."""
+    ``socket://HOST:PORT``. One client at a time: while it is connected a second one is
+    accepted and closed at once (counted in ``refused``, said on stderr), never given the
+    link; once the first has gone the next one is served."""
 
     def __init__(self, host: str = "127.0.0.1", port: int = 0) -> None:
         self.listener = socket.socket(socket.AF_INET, socket.SOCK_STREAM)
@@ -189,22 +195,32 @@ class TcpStream:
         self.path = f"socket://{self.host}:{self.port}"
         self.client: socket.socket | None = None
         self.overflowed = 0
+        self.refused = 0
 
     @property
     def master_fd(self) -> int:
         return (self.client or self.listener).fileno()
 
+    def fds(self) -> list[int]:
+        """Descriptors to wait on: the client, and the listener (a new or second client)."""
+        return [self.listener.fileno()] + ([self.client.fileno()] if self.client else [])
+
     def read(self) -> bytes:
         try:
-            conn, _ = self.listener.accept()
+            conn, peer = self.listener.accept()
         except BlockingIOError:
             pass
         else:
-            conn.setsockopt(socket.IPPROTO_TCP, socket.TCP_NODELAY, 1)
-            conn.setblocking(False)
             if self.client is not None:
-                self.client.close()
-            self.client = conn
+                # the link belongs to the first client: a second one is turned away
+                self.refused += 1
+                conn.close()
+                print(f"sim-amp: refused a second client from {peer[0]}:{peer[1]} (the link "
+                      "is in use)", file=sys.stderr, flush=True)
+            else:
+                conn.setsockopt(socket.IPPROTO_TCP, socket.TCP_NODELAY, 1)
+                conn.setblocking(False)
+                self.client = conn
         if self.client is None:
             return b""
         try:

@@ -11,6 +11,7 @@ SIGINT stops it cleanly with the torque off.
 from __future__ import annotations
 
 import argparse
+import os
 import signal
 import sys
 import time
@@ -176,11 +177,17 @@ def _self_test(args: argparse.Namespace, amp: Any) -> int:
     """--serve virtual: the amplifier and a host driver in this process, lockstep."""
     import can
 
+    from firmware_protocol.enums import ParamId
     from hil.drivers.amplifier import AmplifierDriver
     from hil.drivers.transports import CanTransport
     from hil.sim.ports import AmpServer, BusPort
 
     channel = args.channel or "hil-sim-self-test"
+    if args.watchdog_ms is None:
+        # one process shares the CPU with the host: a 5 ms watchdog would trip on the
+        # first scheduler stall of a loaded machine, which says nothing about the protocol
+        amp.params[ParamId.WATCHDOG_TIMEOUT_US] = 1_000_000
+        amp._apply_params()
     server = AmpServer(amp, BusPort(can.Bus(interface="virtual", channel=channel), amp.cfg.node_id))
     transport = CanTransport(amp.cfg.node_id, interface="virtual", channel=channel)
     transport.attach_peer(lambda: server.pump(1))
@@ -241,6 +248,12 @@ def run(args: argparse.Namespace) -> int:
             file=sys.stderr,
             flush=True,
         )
+    if stopping["flag"]:
+        # stopped by SIGTERM/SIGINT with the torque off and the port closed: leave now.
+        # The interpreter's own teardown (numba, scipy) takes 1-2 s, past the 0.5 s a
+        # supervisor of this process may wait.
+        sys.stdout.flush()
+        os._exit(0)
     return 0
 
 

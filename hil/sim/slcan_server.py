@@ -65,7 +65,7 @@ class SlcanServer(DevicePort):
     # -- DevicePort
 
     def fds(self) -> list[int]:
-        return [self.pty.master_fd]
+        return self.pty.fds()
 
     @property
     def bus_ok(self) -> bool:
