@@ -166,6 +166,7 @@ class ParamId(IntEnum):
     SIM_SAMPLES_CRC32 = 0x21
     SIM_RESET = 0x22
     SIM_CONTACT_GAP_RAD = 0x23
+    SIM_MUTE_AFTER_COMMANDS = 0x24
 
 
 class ParamResult(IntEnum):

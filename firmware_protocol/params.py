@@ -115,6 +115,12 @@ PARAMS: dict[ParamId, ParamSpec] = {
             "writing it resets the plant",
             scale=1e-6,
         ),
+        ParamSpec(
+            ParamId.SIM_MUTE_AFTER_COMMANDS, "sim_mute_after_commands", "", 0, 1_000_000, 0,
+            False,
+            "simulation only (link-loss tests): after this many more fresh commands the device "
+            "hears and says nothing for 0.3 s (its watchdog and plant still run); 0: never",
+        ),
     )
 }
 

@@ -174,14 +174,16 @@ def test_telemetry_loss_is_detected_within_three_periods_and_disable_sent():
             for _ in range(10):
                 drv.exchange(0.01)
             sim.amp.inject = FaultInjection(drop=1.0)  # the amplifier still hears, says nothing
-            last_rx = drv.telemetry.rx_time_s
+            due = clock.t   # the next command's telemetry is due from now on
             missing = 0
             with pytest.raises(LinkTimeoutError) as e:
                 for _ in range(10):
                     drv.exchange(0.01)
                     missing += 1
-            detected = clock.t - last_rx
-            assert 3e-3 < detected <= 3e-3 + 1e-3 + 0.2e-3  # within 3 periods + one exchange
+            # the third unanswered command ends its 0.8-period wait: 2.4 ms, plus the 12
+            # reads of this fake clock (50 us each, 0.6 ms); a real clock adds microseconds
+            detected = clock.t - due
+            assert 2.4e-3 <= detected <= 3e-3, detected
             assert missing == 2 and drv.stats.missing == 3
             assert "no telemetry for" in str(e.value) and str(e.value).endswith(
                 "(limit 3.0 ms = 3 periods); DISABLE sent")

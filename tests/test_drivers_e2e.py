@@ -137,7 +137,9 @@ def test_host_that_stops_sending_leaves_the_amplifier_torque_free(serve):
                 time.sleep(0.2)  # the host stops sending
                 drv.service(0.5)
             assert e.value.code == FaultCode.WATCHDOG_TIMEOUT
-            assert e.value.detail >= 5000  # microseconds since the last command when it tripped
+            # microseconds since the last command when it tripped: on time or late (starved),
+            # never more than WATCHDOG_LEAD_S (50 us) early
+            assert e.value.detail >= 4950
             assert drv.state == DeviceState.FAULT
         rc, err = amp.stop()
     assert "1 watchdog trips" in err and "torque free: True" in err

@@ -17,9 +17,11 @@ Hot path: :meth:`exchange` = :meth:`send_command` + :meth:`poll_telemetry` until
 the telemetry echoing that command arrives. It updates one :class:`Telemetry`
 object in place (copy it to keep it). A telemetry answering an older command is
 counted ``late``; a command never answered within ``exchange_timeout_s`` is counted
-``missing`` (default 1 period; the last telemetry is returned with ``fresh = False``);
-no telemetry at all for ``telemetry_timeout_s`` (default 3 periods) raises
-:class:`~hil.errors.LinkTimeoutError` after sending DISABLE.
+``missing`` (default 0.8 period, so the wait ends inside its own tick; the last telemetry
+is returned with ``fresh = False``); ``telemetry_timeout_s / period`` (default 3) commands
+in a row unanswered raise :class:`~hil.errors.LinkTimeoutError` after sending DISABLE, at
+the end of the third wait: at most 2.8 periods (plus the receive overshoot) after the first missing telemetry was due,
+whatever heartbeats arrive meanwhile.
 """
 
 from __future__ import annotations
@@ -70,6 +72,10 @@ log = logging.getLogger(__name__)
 COUNTS_PER_REV = 6750
 GEAR_RATIO = 3.0
 TELEMETRY_TIMEOUT_PERIODS = 3.0
+# Wait for a command's telemetry this fraction of a period: the wait (and the tick) ends
+# before the next deadline, so the third missing reply is known within 3 periods of the
+# first one's due time (hil-gripper issue 11).
+EXCHANGE_TIMEOUT_PERIODS = 0.8
 HEARTBEAT_TIMEOUT_PERIODS = 3.0
 
 _ENABLED = int(StatusBits.ENABLED)
@@ -151,7 +157,7 @@ class AmplifierDriver:
 
     ``rate_hz`` is the command rate the caller will keep; it sets the defaults of
     ``telemetry_timeout_s`` (3 periods: the link is lost) and ``exchange_timeout_s``
-    (1 period: this command's telemetry is missing).
+    (0.8 period: this command's telemetry is missing).
     """
 
     def __init__(
@@ -179,7 +185,8 @@ class AmplifierDriver:
         # one period: a reply later than that misses its tick; a single lost frame then costs
         # one stale tick, while three periods of silence are a lost link
         self.exchange_timeout_s = (
-            exchange_timeout_s if exchange_timeout_s is not None else self.period_s
+            exchange_timeout_s if exchange_timeout_s is not None
+            else EXCHANGE_TIMEOUT_PERIODS * self.period_s
         )
         self.reply_timeout_s = reply_timeout_s
         self.gear_ratio = gear_ratio
@@ -198,6 +205,8 @@ class AmplifierDriver:
         self._raw_time = 0
         self._time_us = 0
         self._last_rx = clock()
+        self._unanswered = 0  # cyclic commands in a row without their telemetry
+        self.lost_at_s = math.nan  # clock() when the link was declared lost
         self._answered_seq = -1
         self._replies: dict[MessageType, tuple] = {}
         self._closed = False
@@ -391,7 +400,13 @@ class AmplifierDriver:
                 break
         self.stats.missing += 1
         tel.fresh = False
-        if clock() - self._last_rx > self.telemetry_timeout_s:
+        self._unanswered += 1
+        # counted in commands, or (with exchange waits longer than a period) in time since
+        # the next telemetry after the last one was due; never since the last frame of any
+        # kind: a heartbeat is not telemetry
+        if (self._unanswered * self.period_s >= self.telemetry_timeout_s - 1e-9
+                or clock() - (tel.rx_time_s or self._last_rx) - self.period_s
+                > self.telemetry_timeout_s):
             self._lost_link("telemetry")
         return tel
 
@@ -436,6 +451,7 @@ class AmplifierDriver:
             if self._answered_seq == seq:
                 self.stats.duplicates += 1
             self._answered_seq = seq
+            self._unanswered = 0
             tel.fresh = True
         else:
             tel.fresh = False
@@ -513,11 +529,15 @@ class AmplifierDriver:
                 return None
 
     def _lost_link(self, what: str) -> None:
-        silent_s = self.clock() - self._last_rx
+        self.lost_at_s = self.clock()  # when the loss was known (DISABLE goes out next)
+        last = self.telemetry.rx_time_s if what == "telemetry" and self.telemetry.rx_time_s \
+            else self._last_rx
+        silent_s = self.clock() - last
         self._send_disable_best_effort()
         limit = self.telemetry_timeout_s
+        unanswered = f", {self._unanswered} commands unanswered" if what == "telemetry" else ""
         raise LinkTimeoutError(
-            f"{self._where()}: no {what} for {silent_s * 1e3:.1f} ms (limit "
+            f"{self._where()}: no {what} for {silent_s * 1e3:.1f} ms{unanswered} (limit "
             f"{limit * 1e3:.1f} ms = {limit / self.period_s:g} periods); DISABLE sent"
         )
 

@@ -66,6 +66,8 @@ class LinkTimeouts(StrictModel):
 
     # host: no fresh telemetry for this many periods stops the run (driver and supervisor)
     telemetry_timeout_periods: Annotated[float, Field(ge=1, le=10_000)] | None = None
+    # host: wait this many periods for a command's telemetry before counting it missing
+    exchange_timeout_periods: Annotated[float, Field(gt=0, le=1000)] | None = None
     # host: the echoed command sequence not advancing for this many periods
     stale_sequence_periods: Annotated[float, Field(ge=1, le=10_000)] | None = None
     # amplifier: command watchdog written at connect [ms]; 0 = the amplifier's own

@@ -260,7 +260,9 @@ class CanTransport(Transport):
         bus = self.bus
         clock = time.perf_counter
         deadline = clock() + timeout_s
-        spin_end = deadline - timeout_s + self.spin_s if self.spin_s and timeout_s > 0 else 0.0
+        # spin the first spin_s of the wait, never past its deadline
+        spin_end = min(deadline - timeout_s + self.spin_s, deadline) \
+            if self.spin_s and timeout_s > 0 else 0.0
         wait = timeout_s
         while True:
             try:

@@ -142,6 +142,7 @@ class LinkBench:
                                           simulated=self.simulated)
         _, self.sched_cfg = t.apply(safety, self.sched_cfg)
         drv.telemetry_timeout_s = t.telemetry_timeout_periods / self.rate_hz
+        drv.exchange_timeout_s = t.exchange_timeout_periods / self.rate_hz
         watchdog_ms = self.spec.watchdog_ms if self.spec.watchdog_ms is not None \
             else t.amplifier_watchdog_ms
         if watchdog_ms:

@@ -93,8 +93,9 @@ class LimitsConfig(StrictModel):
 
 
 def _simulated_profile() -> LinkTimeouts:
-    return LinkTimeouts(telemetry_timeout_periods=1000.0, stale_sequence_periods=1000.0,
-                        amplifier_watchdog_ms=1000.0, max_consecutive_late_s=5.0)
+    return LinkTimeouts(telemetry_timeout_periods=1000.0, exchange_timeout_periods=20.0,
+                        stale_sequence_periods=1000.0, amplifier_watchdog_ms=1000.0,
+                        max_consecutive_late_s=5.0)
 
 
 class LinkWatchConfig(StrictModel):
@@ -102,6 +103,7 @@ class LinkWatchConfig(StrictModel):
     ``[link.simulated]``: the profile used when the amplifier says it is simulated."""
 
     telemetry_timeout_periods: Annotated[float, Field(ge=1, le=10_000)] = 3.0
+    exchange_timeout_periods: Annotated[float, Field(gt=0, le=1000)] = 0.8
     stale_sequence_periods: Annotated[float, Field(ge=1, le=10_000)] = 3.0
     amplifier_watchdog_ms: Annotated[float, Field(ge=0, le=1000)] = 0.0
     simulated: LinkTimeouts = Field(default_factory=_simulated_profile)
@@ -112,6 +114,7 @@ class Timeouts:
     """The timeouts one run uses, each with where it came from."""
 
     telemetry_timeout_periods: float
+    exchange_timeout_periods: float
     stale_sequence_periods: float
     amplifier_watchdog_ms: float        # 0: the amplifier's own
     max_consecutive_late_s: float
@@ -121,6 +124,7 @@ class Timeouts:
               ) -> tuple[SafetyConfig, SchedulerConfig]:
         link = safety.link.model_copy(update={
             "telemetry_timeout_periods": self.telemetry_timeout_periods,
+            "exchange_timeout_periods": self.exchange_timeout_periods,
             "stale_sequence_periods": self.stale_sequence_periods,
             "amplifier_watchdog_ms": self.amplifier_watchdog_ms})
         loop = sched.scheduler.model_copy(
@@ -135,6 +139,7 @@ def link_timeouts(safety: SafetyConfig, sched: SchedulerConfig, link_file: LinkT
     [link.simulated] profile when the amplifier is simulated, then the link file's
     [timeouts]. One knob per quantity; the scheduler's late limit joins them."""
     vals = {"telemetry_timeout_periods": safety.link.telemetry_timeout_periods,
+            "exchange_timeout_periods": safety.link.exchange_timeout_periods,
             "stale_sequence_periods": safety.link.stale_sequence_periods,
             "amplifier_watchdog_ms": safety.link.amplifier_watchdog_ms,
             "max_consecutive_late_s": sched.scheduler.max_consecutive_late_s}

@@ -116,7 +116,8 @@ class SimAmpProcess:
             data = {"kind": "can", "can": {"interface": "slcan", "channel": self.endpoint,
                                            "bitrate": 1_000_000, "options": {
                                                "sleep_after_open": 0.0,
-                                               "tty_baudrate": 3_000_000}}}
+                                               "tty_baudrate": 3_000_000,
+                                               "timeout": 0.0001}}}
         else:
             host, _, port = self.endpoint.rpartition(":")
             data = {"kind": "can", "can": {"interface": "socketcand", "channel": "can0",

@@ -72,6 +72,11 @@ JOINT_RAD_PER_COUNT = 2.0 * math.pi / (COUNTS_PER_REV * GEAR_RATIO)
 # periods it missed (a real amplifier would have run them), but not more than this
 # much time; beyond it the steps are skipped and counted as an overrun.
 MAX_CATCH_UP_S = 0.5
+# The watchdog removes the torque this much before its timeout runs out, so that the torque
+# is off by the timeout, the time of the check and the fault included (inclusive bound).
+WATCHDOG_LEAD_S = 50e-6
+# SIM_MUTE_AFTER_COMMANDS: how long the device stays silent.
+SIM_MUTE_S = 0.3
 # Encoder-fault detection: count frozen while this much torque is applied ...
 ENCODER_FAULT_TORQUE_NM = 0.01
 # ... for this long (device time).
@@ -83,7 +88,8 @@ _encode_heartbeat = ENCODERS[MessageType.HEARTBEAT]
 _encode_fault_report = ENCODERS[MessageType.FAULT_REPORT]
 _encode_identity = ENCODERS[MessageType.IDENTITY]
 _PLANT_PARAMS = frozenset(int(p) for p in (ParamId.CONTROL_PERIOD_US, ParamId.SIM_SAMPLE_INDEX,
-                                            ParamId.SIM_RESET, ParamId.SIM_CONTACT_GAP_RAD))
+                                            ParamId.SIM_RESET, ParamId.SIM_CONTACT_GAP_RAD,
+                                            ParamId.SIM_MUTE_AFTER_COMMANDS))
 
 
 class Plant(Protocol):
@@ -146,7 +152,7 @@ class SimulatedAmplifier:
         self.params[ParamId.ENCODER_COUNTS_PER_REV] = COUNTS_PER_REV
         self.params[ParamId.CONTROL_PERIOD_US] = self.period_us
         sim_ids = (ParamId.SIM_SAMPLE_INDEX, ParamId.SIM_SAMPLES_CRC32, ParamId.SIM_RESET,
-                   ParamId.SIM_CONTACT_GAP_RAD)
+                   ParamId.SIM_CONTACT_GAP_RAD, ParamId.SIM_MUTE_AFTER_COMMANDS)
         if plant_factory is None:
             for pid in sim_ids:  # a device without them answers UNKNOWN_PARAM, as real firmware
                 del self.params[int(pid)]
@@ -155,6 +161,7 @@ class SimulatedAmplifier:
             self.params[ParamId.SIM_SAMPLES_CRC32] = plant_factory.crc32
             self.params[ParamId.SIM_RESET] = 0
             self.params[ParamId.SIM_CONTACT_GAP_RAD] = plant_factory.gap_rad
+            self.params[ParamId.SIM_MUTE_AFTER_COMMANDS] = 0
         self._apply_params()
         # state
         self.state = DeviceState.DISABLED
@@ -170,6 +177,8 @@ class SimulatedAmplifier:
         self.count = plant.encoder_count  # the encoder changes only when the plant steps
         self._frozen_torque_s = 0.0
         self.muted = False
+        self._mute_until = math.inf  # a SIM_MUTE_AFTER_COMMANDS silence ends here
+        self._mute_countdown = 0
         self._fresh_since_telemetry = 0
         self._not_enabled_reported = False
         self.outbox: deque[Outgoing] = deque()
@@ -184,6 +193,7 @@ class SimulatedAmplifier:
         self.rx_errors = 0
         self.tx_frames = 0
         self.watchdog_trips = 0
+        self.last_watchdog_s = math.nan  # time since the last fresh command at the last trip
         self.realtime_overruns = 0
         self._dispatch: dict[MessageType, Callable[[bytes, float], None]] = {
             MessageType.COMMAND: self._on_command,
@@ -207,9 +217,12 @@ class SimulatedAmplifier:
 
     def handle(self, msg_type: MessageType, payload: bytes, now_s: float | None = None) -> None:
         """Process one frame from the host."""
-        if self.muted:
-            return
         now = self.clock() if now_s is None else now_s
+        if self.muted:
+            if now < self._mute_until:
+                return
+            self.muted = False
+            self._mute_until = math.inf
         if not self._link_up:
             # the host has spoken: from now on heartbeats go out, the first one at once
             self._link_up = True
@@ -230,9 +243,14 @@ class SimulatedAmplifier:
         now = self.clock() if now_s is None else now_s
         self._check_time_faults()
         # a muted amplifier hears and says nothing, but its watchdog and plant still run
-        if self.state == DeviceState.ENABLED and now - self._last_cmd_wall > self.watchdog_s:
+        if self.muted and now >= self._mute_until:
+            self.muted = False
+            self._mute_until = math.inf
+        if (self.state == DeviceState.ENABLED
+                and now - self._last_cmd_wall >= self.watchdog_s - WATCHDOG_LEAD_S):
             self.watchdog_trips += 1
-            self._fault(FaultCode.WATCHDOG_TIMEOUT, round((now - self._last_cmd_wall) * 1e6))
+            self.last_watchdog_s = now - self._last_cmd_wall
+            self._fault(FaultCode.WATCHDOG_TIMEOUT, round(self.last_watchdog_s * 1e6))
         if self.time_mode == "realtime":
             behind = 0
             while now >= self._next_step_wall:
@@ -253,6 +271,12 @@ class SimulatedAmplifier:
                     self.outbox.append((t, p, bad))
                     self.tx_frames += 1
 
+    def watchdog_deadline(self) -> float:
+        """Wall time at which the watchdog trips (inf while not ENABLED)."""
+        if self.state != DeviceState.ENABLED:
+            return math.inf
+        return self._last_cmd_wall + self.watchdog_s - WATCHDOG_LEAD_S
+
     def next_deadline(self, now_s: float) -> float:
         """Latest wall time by which :meth:`poll` must run again."""
         d = self._next_heartbeat if self._link_up else now_s + 0.05
@@ -271,6 +295,7 @@ class SimulatedAmplifier:
         ahead = (seq - self.last_seq) % SEQ_MODULUS
         fresh = 0 < ahead < _SEQ_HALF
         telemetry = bool(flags & CommandFlags.TELEMETRY_REQUEST)
+        mute_after = False
         if not fresh:
             # a stale or repeated command is ignored, the previous torque held
             self.stale_command = True
@@ -291,6 +316,10 @@ class SimulatedAmplifier:
                     self.torque_cmd_nm = torque_nm
                 if self.time_mode == "lockstep":
                     self._step()
+                if self._mute_countdown:
+                    self._mute_countdown -= 1
+                    if not self._mute_countdown:
+                        mute_after = True
             self._fresh_since_telemetry += 1
             div = self.telemetry_divider
             if div and self._fresh_since_telemetry >= div:
@@ -298,6 +327,9 @@ class SimulatedAmplifier:
         if telemetry:
             self._fresh_since_telemetry = 0
             self._send_telemetry()
+        if mute_after:  # this command was heard and answered; the next ones are not
+            self.muted = True
+            self._mute_until = now + SIM_MUTE_S
 
     def _on_state_control(self, payload: bytes, now: float) -> None:
         cmd = StateCommand(messages.decode(MessageType.STATE_CONTROL, payload)["command"])
@@ -384,6 +416,11 @@ class SimulatedAmplifier:
                 self._param_reply(pid, ParamResult.OK, value)
             else:
                 self._param_reply(pid, ParamResult.READ_ONLY, self.params[pid])
+            return
+        if pid == ParamId.SIM_MUTE_AFTER_COMMANDS:
+            self._mute_countdown = int(value)
+            self.params[pid] = value
+            self._param_reply(pid, ParamResult.OK, value)
             return
         if pid == ParamId.SIM_SAMPLE_INDEX:
             if value >= len(fac.names):

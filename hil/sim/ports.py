@@ -255,6 +255,19 @@ class TcpStream:
                     pass
 
 
+# Spin (do not sleep) this long before the watchdog deadline.
+WATCHDOG_SPIN_S = 1e-3
+
+
+def run_queue_wait_s() -> float:
+    """Time this thread has spent runnable but not running (Linux schedstat), or 0."""
+    try:
+        with open("/proc/thread-self/schedstat", "rb") as fh:
+            return int(fh.read().split()[1]) * 1e-9
+    except (OSError, IndexError, ValueError):
+        return 0.0
+
+
 class AmpServer:
     """Serve one simulated amplifier on one port."""
 
@@ -264,6 +277,8 @@ class AmpServer:
         self._stop = threading.Event()
         self._thread: threading.Thread | None = None
         self.error: BaseException | None = None
+        # (time since the last command at the trip, the timeout, run-queue wait) per trip
+        self.watchdog_reports: list[tuple[float, float, float]] = []
 
     def pump(self, max_frames: int = 0) -> int:
         """One non-blocking pass: deliver input, run time-driven work, send output.
@@ -306,10 +321,35 @@ class AmpServer:
                         if self.pump():
                             end = clock() + spin_s
                 now = amp.clock()
-                # wake for input, or for the next watchdog / heartbeat / step deadline
-                self.port.wait(min(amp.next_deadline(now) - now, 0.05))
+                wd = amp.watchdog_deadline()
+                if wd - now < WATCHDOG_SPIN_S:
+                    self._watch_the_watchdog(wd)
+                    continue
+                # wake for input, or for the next watchdog / heartbeat / step deadline (the
+                # watchdog's a little early: the last stretch is spun, see below)
+                self.port.wait(min(amp.next_deadline(now) - now, wd - WATCHDOG_SPIN_S - now,
+                                   0.05))
         finally:
             amp.shutdown()
+
+    def _watch_the_watchdog(self, deadline: float) -> None:
+        """Spin up to the watchdog deadline, so it trips on time (an OS sleep wakes 0.1-1 ms
+        late), unless a command comes first. A trip is said on stderr with how long the
+        process waited on the run queue meanwhile: a starved simulator, not a slow watchdog."""
+        amp = self.amp
+        trips = amp.watchdog_trips
+        rq0 = run_queue_wait_s()
+        while amp.watchdog_deadline() == deadline and amp.watchdog_trips == trips:
+            self.pump()
+            if amp.clock() > deadline + 0.1:
+                break  # a clock that does not move with the wall (tests)
+        if amp.watchdog_trips != trips:
+            self.watchdog_reports.append(
+                (amp.last_watchdog_s, amp.watchdog_s, run_queue_wait_s() - rq0))
+            el, lim, rq = self.watchdog_reports[-1]
+            print(f"sim-amp: watchdog trip {el * 1e6:.0f} us after the last command (seq "
+                  f"{amp.last_seq}; limit {lim * 1e6:.0f} us); {rq * 1e6:.0f} us on the run "
+                  f"queue in the last {WATCHDOG_SPIN_S * 1e3:g} ms", file=sys.stderr, flush=True)
 
     # thread mode (in-process realtime runs)
     def start(self) -> AmpServer:

@@ -7,7 +7,7 @@ as the real daemon (linux-can/socketcand) speaks it::
     client: < open can0 >        server: < ok >      (or < error unknown bus >)
     client: < rawmode >          server: < ok >
     client: < send 101 8 0 1 2 3 4 5 6 7 >           (hex bytes, no padding)
-    server: < frame 181 12.000250 0011223344556677 > (seconds.microseconds, packed hex)
+    server: < frame 181 1765000000.000250 0011223344556677 > (epoch seconds.microseconds)
 
 Each reply is sent as one TCP segment, because the client reads the handshake
 replies with single ``recv`` calls and compares them literally. One client at a
@@ -23,6 +23,8 @@ import time
 
 from firmware_protocol.enums import MessageType
 from hil.sim.ports import CanIdMap, DevicePort, Frame
+
+RAWMODE_QUIET_S = 0.005
 
 
 class SocketcandServer(DevicePort):
@@ -50,6 +52,8 @@ class SocketcandServer(DevicePort):
         self._t0 = time.time()
         self.sessions = 0
         self.refused = 0
+        self._quiet_until = 0.0
+        self.held_back = 0  # frames not sent in the moment after rawmode's ok
 
     def fds(self) -> list[int]:
         return [self.client.fileno() if self.client is not None else self.listener.fileno()]
@@ -148,6 +152,9 @@ class SocketcandServer(DevicePort):
         if verb == "rawmode":
             self.mode = "raw"
             self._send("< ok >")
+            # python-can's client compares its next recv with '< ok >' literally: a frame
+            # sent right behind it would land in the same read
+            self._quiet_until = time.perf_counter() + RAWMODE_QUIET_S
             return None
         if verb == "bcmmode":
             self.mode = "bcm"
@@ -176,15 +183,18 @@ class SocketcandServer(DevicePort):
     def write_frame(self, msg_type: MessageType, payload: bytes) -> None:
         if self.mode != "raw":
             return
+        if self._quiet_until and time.perf_counter() < self._quiet_until:
+            self.held_back += 1  # a heartbeat, in practice: the host has not spoken yet
+            return
         arb = self.ids.tx[msg_type]
-        ts = time.time() - self._t0
+        ts = time.time()  # socketcand stamps frames with the kernel's epoch time
         ident = f"{arb:08X}" if arb > 0x7FF else f"{arb:03X}"
         self._send(f"< frame {ident} {ts:.6f} {payload.hex().upper()} >")
 
     def write_corrupt(self, msg_type: MessageType, payload: bytes) -> None:
         # socketcand forwards a CAN error frame as "< error ID TS >"
         if self.mode == "raw":
-            self._send(f"< error 20000000 {time.time() - self._t0:.6f} >")
+            self._send(f"< error 20000000 {time.time():.6f} >")
 
     def close(self) -> None:
         self._drop_client()
