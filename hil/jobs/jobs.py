@@ -12,7 +12,7 @@ from __future__ import annotations
 import hashlib
 import math
 import warnings
-from dataclasses import asdict, dataclass, field
+from dataclasses import asdict, dataclass, field, replace
 from pathlib import Path
 
 import numpy as np
@@ -55,6 +55,7 @@ class BenchSpec:
     pace: bool = False
     gap_rad: float | None = None
     bus_log: Path | None = None
+    force: bool = False             # overwrite outputs (the run file and the bus log)
     channel: str | None = None      # overrides the link's CAN channel / serial URL
     watchdog_ms: float | None = None  # sets the amplifier's command watchdog (links only)
     # --interface, --bitrate, --can-option, ... (hil.drivers.link_config.link_from_args)
@@ -208,6 +209,7 @@ def capture(out: str | Path, *, mode: str, spec: BenchSpec, rate_hz: float = 200
     """A position- or force-control demonstration with the paper's command, eq. (19)/(20)."""
     if mode not in ("position", "force"):
         raise UsageError(f"capture mode must be position or force, got {mode!r}")
+    spec = replace(spec, force=force or spec.force)  # --force covers the bus log too
     if not duration_s > 0:
         raise UsageError(f"--duration-s must be > 0, got {duration_s:g}")
     gains = _gains(spec)
@@ -264,6 +266,7 @@ def replay(out: str | Path, demo_paths: list[str | Path], *, spec: BenchSpec,
            zero_settings: ZeroSettings | None = None, force: bool = False,
            progress: bool | None = None, method: str | None = None) -> JobOutcome:
     """MRS with one demonstration, or the adaptive blend of two, on ``spec.sample``."""
+    spec = replace(spec, force=force or spec.force)  # --force covers the bus log too
     recs, demos = load_demonstrations(demo_paths)
     method = method or ("adaptive" if len(demos) == 2 else "mrs")
     if method not in ("mrs", "adaptive"):

@@ -106,7 +106,7 @@ class LinkBench:
                 self.close()
                 raise UsageError(f"--bus-log: {self.label} is a serial link; only CAN frames "
                                  "are logged in python-can's formats")
-            self.bus_logger = BusLogger(spec.bus_log, force=getattr(spec, "force", False))
+            self.bus_logger = BusLogger(spec.bus_log, force=spec.force)
             self.driver.transport.bus = LoggingBus(bus, self.bus_logger)
 
     def config(self) -> dict:

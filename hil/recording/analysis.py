@@ -98,6 +98,21 @@ def report_text(rec: Recording, stats: dict, stored: dict | None) -> str:
     return "\n".join(lines)
 
 
+FIGURE_SOFTWARE = "hil report"
+
+
+def figure_source(path: Path) -> str | None:
+    """The recording a PNG of ``hil report`` was drawn from (its text chunk), else None."""
+    try:
+        from PIL import Image
+
+        with Image.open(path) as im:
+            text = getattr(im, "text", {}) or {}
+    except Exception:  # not a PNG, unreadable: not ours
+        return None
+    return text.get("Source") if text.get("Software") == FIGURE_SOFTWARE else None
+
+
 def write_figures(rec: Recording, out_dir: Path, *, force: bool = False,
                   compare: list[Recording] | None = None) -> list[Path]:
     """PNG figures: command vs response, alpha, M/D/K/H estimates. Returns the paths."""
@@ -111,10 +126,14 @@ def write_figures(rec: Recording, out_dir: Path, *, force: bool = False,
     paths = {"response": out_dir / f"{stem}-response.png",
              "alpha": out_dir / f"{stem}-alpha.png",
              "estimates": out_dir / f"{stem}-estimates.png"}
+    source = str(rec.path.resolve())
     if not force:
         for p in paths.values():
-            if p.exists():
+            # a figure this command drew from this same recording is rewritten; anything
+            # else (another recording's, or not ours) needs --force
+            if p.exists() and figure_source(p) != source:
                 raise RecordingError(f"{p} already exists; pass --force to overwrite it")
+    meta = {"Software": FIGURE_SOFTWARE, "Source": source}
     s, t = rec.samples, rec.t_s
     names = s.dtype.names
     q = recording_quantity(rec)
@@ -135,7 +154,7 @@ def write_figures(rec: Recording, out_dir: Path, *, force: bool = False,
     ax.grid(alpha=0.3)
     ax.legend(loc="best", fontsize=8)
     fig.tight_layout()
-    fig.savefig(paths["response"], dpi=110)
+    fig.savefig(paths["response"], dpi=110, metadata=meta)
     plt.close(fig)
 
     fig, ax = plt.subplots(figsize=(9, 3.5))
@@ -148,7 +167,7 @@ def write_figures(rec: Recording, out_dir: Path, *, force: bool = False,
     ax.grid(alpha=0.3)
     ax.legend(loc="best", fontsize=8)
     fig.tight_layout()
-    fig.savefig(paths["alpha"], dpi=110)
+    fig.savefig(paths["alpha"], dpi=110, metadata=meta)
     plt.close(fig)
 
     fig, axes = plt.subplots(4, 1, figsize=(9, 8), sharex=True)
@@ -167,6 +186,6 @@ def write_figures(rec: Recording, out_dir: Path, *, force: bool = False,
     axes[-1].set_xlabel("time (s)")
     axes[0].set_title(f"impedance estimates (while valid), {title}")
     fig.tight_layout()
-    fig.savefig(paths["estimates"], dpi=110)
+    fig.savefig(paths["estimates"], dpi=110, metadata=meta)
     plt.close(fig)
     return list(paths.values())
