@@ -4,6 +4,8 @@ from __future__ import annotations
 
 from pathlib import Path
 
+import pytest
+
 from tools.main import main
 
 ROOT = Path(__file__).resolve().parent.parent
@@ -44,3 +46,14 @@ def test_force_covers_the_bus_log(tmp_path, capsys):
     assert log.read_text() == "an older log\n" and not out.exists()
     assert main([*args, "--force"]) == 0
     assert "an older log" not in log.read_text() and out.exists()
+
+
+@pytest.mark.slow
+@pytest.mark.timeout(300)
+def test_demo_over_the_virtual_link_as_its_help_says(tmp_path):
+    """The `hil demo --help` example `--rate-hz 2000 --link virtual` (shortened)."""
+    out = tmp_path / "demo"
+    assert main(["demo", "--out", str(out), "--rate-hz", "2000", "--link", "virtual",
+                 "--duration-s", "1"]) == 0
+    assert sorted(p.name for p in out.glob("*.mcap")) == [
+        "adaptive.mcap", "demo-a.mcap", "demo-b.mcap", "mrs-a.mcap", "mrs-b.mcap"]

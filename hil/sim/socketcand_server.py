@@ -53,7 +53,8 @@ class SocketcandServer(DevicePort):
         self.sessions = 0
         self.refused = 0
         self._quiet_until = 0.0
-        self.held_back = 0  # frames not sent in the moment after rawmode's ok
+        self._held: list[tuple[MessageType, bytes]] = []
+        self.held_back = 0  # frames held in the moment after rawmode's ok
 
     def fds(self) -> list[int]:
         return [self.client.fileno() if self.client is not None else self.listener.fileno()]
@@ -117,6 +118,8 @@ class SocketcandServer(DevicePort):
             self._drop_client()
             return []
         self._buf += data.decode("ascii", errors="replace")
+        if self._quiet_until and self.mode == "raw":
+            self._end_quiet()  # the client has read rawmode's ok: it speaks again
         out: list[Frame] = []
         buf = self._buf
         while True:
@@ -153,7 +156,9 @@ class SocketcandServer(DevicePort):
             self.mode = "raw"
             self._send("< ok >")
             # python-can's client compares its next recv with '< ok >' literally: a frame
-            # sent right behind it would land in the same read
+            # sent right behind it would land in the same read. Frames wait until the client
+            # speaks again, or 5 ms
+            self._held = []
             self._quiet_until = time.perf_counter() + RAWMODE_QUIET_S
             return None
         if verb == "bcmmode":
@@ -183,13 +188,22 @@ class SocketcandServer(DevicePort):
     def write_frame(self, msg_type: MessageType, payload: bytes) -> None:
         if self.mode != "raw":
             return
-        if self._quiet_until and time.perf_counter() < self._quiet_until:
-            self.held_back += 1  # a heartbeat, in practice: the host has not spoken yet
-            return
+        if self._quiet_until:
+            if time.perf_counter() < self._quiet_until:
+                self._held.append((msg_type, payload))  # sent once the client has spoken
+                self.held_back += 1
+                return
+            self._end_quiet()
         arb = self.ids.tx[msg_type]
         ts = time.time()  # socketcand stamps frames with the kernel's epoch time
         ident = f"{arb:08X}" if arb > 0x7FF else f"{arb:03X}"
         self._send(f"< frame {ident} {ts:.6f} {payload.hex().upper()} >")
+
+    def _end_quiet(self) -> None:
+        self._quiet_until = 0.0
+        held, self._held = self._held, []
+        for t, p in held:
+            self.write_frame(t, p)
 
     def write_corrupt(self, msg_type: MessageType, payload: bytes) -> None:
         # socketcand forwards a CAN error frame as "< error ID TS >"
