@@ -157,10 +157,17 @@ class CanTransport(Transport):
         options: dict[str, Any] | None = None,
         bus: can.BusABC | None = None,
         spin_s: float = 0.0,
+        accept_extended: bool = False,
+        accept_remote: bool = False,
     ) -> None:
         super().__init__(node_id, spin_s)
         self.fd = fd
         self.rx_error_frames = 0
+        # the protocol uses 11-bit data frames: a 29-bit id 0x81 or an RTR frame with a
+        # protocol id is not ours (counted, dropped) unless the link asks for them
+        self.accept_extended = accept_extended
+        self.accept_remote = accept_remote
+        self.rx_wrong_kind = 0
         self._peer: Callable[[], object] | None = None
         if bus is not None:
             self.bus = bus
@@ -286,6 +293,8 @@ class CanTransport(Transport):
                 return None
             if msg.is_error_frame:
                 self.rx_error_frames += 1
+            elif not self._right_kind(msg):
+                self.rx_wrong_kind += 1
             else:
                 t = self._rx_types.get(msg.arbitration_id)
                 if t is not None:
@@ -294,6 +303,10 @@ class CanTransport(Transport):
             wait = deadline - clock()  # not ours: wait only what is left
             if wait < 0.0:
                 wait = 0.0
+
+    def _right_kind(self, msg: can.Message) -> bool:
+        return ((not msg.is_extended_id or self.accept_extended)
+                and (not msg.is_remote_frame or self.accept_remote))
 
     def _recv_cooperative(self, timeout_s: float) -> Received | None:
         """The in-process amplifier runs in this thread: pump it, then look."""
@@ -306,6 +319,8 @@ class CanTransport(Transport):
             if msg is not None:
                 if msg.is_error_frame:
                     self.rx_error_frames += 1
+                elif not self._right_kind(msg):
+                    self.rx_wrong_kind += 1
                 else:
                     t = self._rx_types.get(msg.arbitration_id)
                     if t is not None:
@@ -322,7 +337,7 @@ class CanTransport(Transport):
 
     @property
     def rx_rejected(self) -> int:
-        return self.rx_error_frames
+        return self.rx_error_frames + self.rx_wrong_kind
 
     def close(self) -> None:
         if self._closed:

@@ -31,7 +31,7 @@ from collections.abc import Callable
 import can
 
 from firmware_protocol.can_ids import can_id
-from firmware_protocol.enums import MessageType
+from firmware_protocol.enums import MessageType, StateCommand
 from hil.drivers.canmsg import FrameMessage
 from hil.sim.amplifier import SimulatedAmplifier
 
@@ -71,12 +71,32 @@ class DevicePort:
         pass
 
 
+_QUICK_STOP = bytes([int(StateCommand.QUICK_STOP)])
+
+
 class CanIdMap:
     """Arbitration id <-> MessageType for one node, built once."""
 
     def __init__(self, node_id: int) -> None:
         self.tx = {t: can_id(t, node_id) for t in MessageType}
         self.rx = {v: k for k, v in self.tx.items()}
+        # node 0 (docs/protocol.md): STATE_CONTROL's QUICK_STOP and IDENTITY_REQUEST
+        self.broadcast = {can_id(MessageType.STATE_CONTROL, 0): MessageType.STATE_CONTROL,
+                          can_id(MessageType.IDENTITY_REQUEST, 0): MessageType.IDENTITY_REQUEST}
+
+    def lookup(self, arb: int, data: bytes, *, extended: bool = False,
+               remote: bool = False) -> MessageType | None:
+        """The message a received frame is for this node, or None: 29-bit and RTR frames
+        are not the protocol's; a broadcast STATE_CONTROL counts only as QUICK_STOP."""
+        if extended or remote:
+            return None
+        t = self.rx.get(arb)
+        if t is not None:
+            return t
+        t = self.broadcast.get(arb)
+        if t is MessageType.STATE_CONTROL and data[:1] != _QUICK_STOP:
+            return None
+        return t
 
 
 class BusPort(DevicePort):
@@ -94,13 +114,14 @@ class BusPort(DevicePort):
         if self._pending is not None:
             out.append(self._pending)
             self._pending = None
-        rx = self.ids.rx
+        lookup = self.ids.lookup
         recv = self.bus.recv
         while len(out) < max_frames or not max_frames:
             msg = recv(0.0)
             if msg is None:
                 break
-            t = rx.get(msg.arbitration_id)
+            t = lookup(msg.arbitration_id, msg.data, extended=msg.is_extended_id,
+                       remote=msg.is_remote_frame)
             if t is not None and not msg.is_error_frame:
                 out.append((t, bytes(msg.data)))
         return out
@@ -110,7 +131,8 @@ class BusPort(DevicePort):
             return
         msg = self.bus.recv(max(timeout_s, 0.0))
         if msg is not None:
-            t = self.ids.rx.get(msg.arbitration_id)
+            t = self.ids.lookup(msg.arbitration_id, msg.data, extended=msg.is_extended_id,
+                                remote=msg.is_remote_frame)
             if t is not None and not msg.is_error_frame:
                 self._pending = (t, bytes(msg.data))
 

@@ -8,7 +8,7 @@ deframer rejects (CRC, length) are counted and ignored, as the firmware does.
 
 from __future__ import annotations
 
-from firmware_protocol.enums import MessageType
+from firmware_protocol.enums import MessageType, StateCommand
 from firmware_protocol.serial_framing import Deframer, frame
 from hil.sim.ports import DevicePort, Frame, PtyPair
 
@@ -35,6 +35,10 @@ class SerialServer(DevicePort):
         for t, node, payload in self.deframer.feed(data):
             if node == self.node_id:
                 out.append((t, payload))
+            elif node == 0 and (t is MessageType.IDENTITY_REQUEST or (
+                    t is MessageType.STATE_CONTROL
+                    and payload[:1] == bytes([int(StateCommand.QUICK_STOP)]))):
+                out.append((t, payload))  # broadcast (docs/protocol.md)
             else:
                 self.foreign += 1
         return out

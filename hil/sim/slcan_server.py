@@ -122,7 +122,7 @@ class SlcanServer(DevicePort):
             if not self.bus_ok:
                 self.bus_errors += 1
                 return None
-            t = self.ids.rx.get(arb)
+            t = self.ids.lookup(arb, data, extended=ext)
             return (t, data) if t is not None else None
         cmd = line.decode(errors="replace")
         if cmd == "C":

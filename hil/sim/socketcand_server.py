@@ -179,7 +179,8 @@ class SocketcandServer(DevicePort):
             if len(data) != n:
                 self.refused += 1
                 return None
-            t = self.ids.rx.get(arb)
+            # socketcand writes a 29-bit id with 8 hex digits, an 11-bit one with 3
+            t = self.ids.lookup(arb, data, extended=len(words[1]) > 3)
             return (t, data) if t is not None else None
         self.refused += 1
         self._send("< error unknown command >")
