@@ -95,7 +95,7 @@ class LimitsConfig(StrictModel):
 def _simulated_profile() -> LinkTimeouts:
     return LinkTimeouts(telemetry_timeout_periods=1000.0, exchange_timeout_periods=20.0,
                         stale_sequence_periods=1000.0, amplifier_watchdog_ms=1000.0,
-                        max_consecutive_late_s=5.0)
+                        max_consecutive_late_s=60.0)
 
 
 class LinkWatchConfig(StrictModel):
