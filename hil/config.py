@@ -13,10 +13,10 @@ import os
 import tomllib
 from importlib import resources
 from pathlib import Path
-from typing import Any, TypeVar
+from typing import Annotated, Any, TypeVar
 
 import annotated_types
-from pydantic import BaseModel, ConfigDict, ValidationError
+from pydantic import BaseModel, ConfigDict, Field, ValidationError
 
 from hil.errors import ConfigError
 
@@ -169,3 +169,23 @@ def load(model: type[M], path: str | Path, section: str | None = None) -> M:
             raise ConfigError(f"{path}: missing section [{section}]")
         data = data[section]
     return validate(model, data, path)
+
+
+class LinkTimeouts(StrictModel):
+    """Timeouts a link file (``[timeouts]``) or a profile may override; None: not named.
+
+    Shared by the link file (hil.drivers.link_config) and the safety file
+    (hil.safety.config: the strict defaults and ``[link.simulated]``); the link file's
+    section wins over both (hil.runtime.config.link_timeouts).
+    """
+
+    # host: no fresh telemetry for this many periods stops the run (driver and supervisor)
+    telemetry_timeout_periods: Annotated[float, Field(ge=1, le=10_000)] | None = None
+    # host: wait this many periods for a command's telemetry before counting it missing
+    exchange_timeout_periods: Annotated[float, Field(gt=0, le=1000)] | None = None
+    # host: the echoed command sequence not advancing for this many periods
+    stale_sequence_periods: Annotated[float, Field(ge=1, le=10_000)] | None = None
+    # amplifier: command watchdog written at connect [ms]; 0 = the amplifier's own
+    amplifier_watchdog_ms: Annotated[float, Field(ge=0, le=1000)] | None = None
+    # host loop: late for this long in a row stops the run (scheduler.max_consecutive_late_s)
+    max_consecutive_late_s: Annotated[float, Field(gt=0, le=60)] | None = None

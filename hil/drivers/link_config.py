@@ -29,7 +29,7 @@ from typing import Annotated, Literal
 
 from pydantic import Field
 
-from hil.config import CONFIG_DIR, StrictModel, config_names, read_toml, validate
+from hil.config import CONFIG_DIR, LinkTimeouts, StrictModel, config_names, read_toml, validate
 from hil.errors import ConfigError
 
 LINKS_DIR = CONFIG_DIR / "links"
@@ -55,25 +55,6 @@ class SerialLinkConfig(StrictModel):
     url: str
     baudrate: Annotated[int, Field(gt=0, le=12_000_000)] = 3_000_000
     low_latency: bool = True
-
-
-class LinkTimeouts(StrictModel):
-    """Timeouts a link file (``[timeouts]``) or a profile may override; None: not named.
-
-    The defaults and the simulated-link profile live in configs/safety.toml ``[link]``
-    (hil.runtime.config); the link file's section wins over both.
-    """
-
-    # host: no fresh telemetry for this many periods stops the run (driver and supervisor)
-    telemetry_timeout_periods: Annotated[float, Field(ge=1, le=10_000)] | None = None
-    # host: wait this many periods for a command's telemetry before counting it missing
-    exchange_timeout_periods: Annotated[float, Field(gt=0, le=1000)] | None = None
-    # host: the echoed command sequence not advancing for this many periods
-    stale_sequence_periods: Annotated[float, Field(ge=1, le=10_000)] | None = None
-    # amplifier: command watchdog written at connect [ms]; 0 = the amplifier's own
-    amplifier_watchdog_ms: Annotated[float, Field(ge=0, le=1000)] | None = None
-    # host loop: late for this long in a row stops the run (scheduler.max_consecutive_late_s)
-    max_consecutive_late_s: Annotated[float, Field(gt=0, le=60)] | None = None
 
 
 class LinkConfig(StrictModel):

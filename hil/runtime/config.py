@@ -1,4 +1,5 @@
-"""Config models of the runtime: ``configs/scheduler.toml`` and ``configs/safety.toml``.
+"""Config models of the runtime: ``configs/scheduler.toml`` (and, re-exported from
+:mod:`hil.safety.config`, ``configs/safety.toml``).
 
 Both load through :func:`hil.config.load`, so a bad value is an error naming the file,
 the dotted key and the allowed range. Every value can be overridden per run with
@@ -14,12 +15,17 @@ from typing import Annotated, Literal, TypeVar
 
 from pydantic import Field
 
-from hil.config import CONFIG_DIR, StrictModel, find_config, read_toml, validate
-from hil.drivers.link_config import LinkTimeouts
-from hil.errors import ConfigError
+from hil.config import CONFIG_DIR, LinkTimeouts, StrictModel, find_config, read_toml, validate
+from hil.safety.config import (  # noqa: F401  (re-exported: the runtime's configs in one place)
+    SAFETY_TOML,
+    EstimatorWatchConfig,
+    LimitsConfig,
+    LinkWatchConfig,
+    SafetyConfig,
+    load_safety_config,
+)
 
 SCHEDULER_TOML = CONFIG_DIR / "scheduler.toml"
-SAFETY_TOML = CONFIG_DIR / "safety.toml"
 
 M = TypeVar("M", bound=StrictModel)
 
@@ -73,45 +79,9 @@ class SchedulerConfig(StrictModel):
     realtime: RealtimeConfig = Field(default_factory=RealtimeConfig)
 
 
-class LimitsConfig(StrictModel):
-    """``[limits]``: joint-side force, position and torque limits."""
-
-    force_limit_nm: Annotated[float, Field(gt=0, le=100)] = 12.0
-    force_command_limit_nm: Annotated[float, Field(gt=0, le=100)] = 12.0
-    position_min_rad: Annotated[float, Field(ge=-10, le=10)] = -0.35
-    position_max_rad: Annotated[float, Field(ge=-10, le=10)] = 1.75
-    torque_limit_nm: Annotated[float, Field(gt=0, le=100)] = 15.0
-
-    def check(self, path: str | Path = "<limits>") -> LimitsConfig:
-        """Cross-field check (pydantic reports field ranges only); returns self."""
-        if not self.position_min_rad < self.position_max_rad:
-            raise ConfigError(
-                f"{path}: key 'limits.position_min_rad': must be < limits.position_max_rad "
-                f"({self.position_max_rad:g}), got {self.position_min_rad:g}"
-            )
-        return self
-
-
-def _simulated_profile() -> LinkTimeouts:
-    return LinkTimeouts(telemetry_timeout_periods=1000.0, exchange_timeout_periods=20.0,
-                        stale_sequence_periods=1000.0, amplifier_watchdog_ms=1000.0,
-                        max_consecutive_late_s=60.0)
-
-
-class LinkWatchConfig(StrictModel):
-    """``[link]``: telemetry timeout, stale-sequence detection, the amplifier's watchdog;
-    ``[link.simulated]``: the profile used when the amplifier says it is simulated."""
-
-    telemetry_timeout_periods: Annotated[float, Field(ge=1, le=10_000)] = 3.0
-    exchange_timeout_periods: Annotated[float, Field(gt=0, le=1000)] = 0.8
-    stale_sequence_periods: Annotated[float, Field(ge=1, le=10_000)] = 3.0
-    amplifier_watchdog_ms: Annotated[float, Field(ge=0, le=1000)] = 0.0
-    simulated: LinkTimeouts = Field(default_factory=_simulated_profile)
-
-
 @dataclass(frozen=True)
 class Timeouts:
-    """The timeouts one run uses, each with where it came from."""
+    """The timeouts one run uses, and which profile they came from."""
 
     telemetry_timeout_periods: float
     exchange_timeout_periods: float
@@ -157,36 +127,14 @@ def link_timeouts(safety: SafetyConfig, sched: SchedulerConfig, link_file: LinkT
     return Timeouts(profile=profile, **vals)
 
 
-class EstimatorWatchConfig(StrictModel):
-    """``[estimator]``: estimator-health checks."""
-
-    unhealthy_s: Annotated[float, Field(gt=0, le=60)] = 0.5
-    warmup_s: Annotated[float, Field(ge=0, le=60)] = 0.2
-
-
-class SafetyConfig(StrictModel):
-    """The whole of ``configs/safety.toml``."""
-
-    limits: LimitsConfig = Field(default_factory=LimitsConfig)
-    link: LinkWatchConfig = Field(default_factory=LinkWatchConfig)
-    estimator: EstimatorWatchConfig = Field(default_factory=EstimatorWatchConfig)
-
-
-def _load_whole(model: type[M], path: str | Path | None, name: str) -> tuple[M, Path]:
+def _load_whole(model: type[M], path: str | Path | None, name: str) -> M:
     p = Path(path) if path is not None else find_config(name)[0]
-    return validate(model, read_toml(p), p), p
+    return validate(model, read_toml(p), p)
 
 
 def load_scheduler_config(path: str | Path | None = None) -> SchedulerConfig:
     """Load ``path``, or ``scheduler.toml`` from the config search path (hil.config)."""
-    return _load_whole(SchedulerConfig, path, "scheduler.toml")[0]
-
-
-def load_safety_config(path: str | Path | None = None) -> SafetyConfig:
-    """Load ``path``, or ``safety.toml`` from the config search path (hil.config)."""
-    cfg, p = _load_whole(SafetyConfig, path, "safety.toml")
-    cfg.limits.check(p)
-    return cfg
+    return _load_whole(SchedulerConfig, path, "scheduler.toml")
 
 
 __all__ = [
