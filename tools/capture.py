@@ -52,7 +52,10 @@ def run(args: argparse.Namespace) -> int:
 
 def _print_outcome(verb: str, out) -> None:
     s = out.summary
-    if out.zero is not None:
+    if out.zero is not None and out.zero.source:
+        print(f"x = 0 from {out.zero.source}: offset {out.zero.offset_rad:.5f} rad "
+              f"(contact found by hil zero at RFOB force {out.zero.force_nm:.4f} N m)")
+    elif out.zero is not None:
         print(f"zeroed at contact: offset {out.zero.offset_rad:.5f} rad "
               f"(RFOB force {out.zero.force_nm:.4f} N m)")
     line = f"{verb} {out.n_samples} samples -> {out.path} (stop: {out.stop_reason})"

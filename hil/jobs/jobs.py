@@ -58,6 +58,7 @@ class BenchSpec:
     force: bool = False             # overwrite outputs (the run file and the bus log)
     channel: str | None = None      # overrides the link's CAN channel / serial URL
     watchdog_ms: float | None = None  # sets the amplifier's command watchdog (links only)
+    zero_from: Path | None = None   # x = 0 from a file `hil zero --save` wrote
     # --interface, --bitrate, --can-option, ... (hil.drivers.link_config.link_from_args)
     link_flags: dict = field(default_factory=dict)
 
@@ -192,6 +193,21 @@ def _summary(log: np.ndarray, writer: JobWriter, quantity: str) -> dict:
     return rmse_summary(full, quantity) if len(full) else {}
 
 
+def _zero(bench, spec: BenchSpec, settings: ZeroSettings | None, gains) -> ZeroResult | None:
+    """Zero now (``--zero``), take x = 0 from a zero file (``--zero-from``), or neither."""
+    if settings is not None and spec.zero_from is not None:
+        raise UsageError("--zero and --zero-from: zero now, or use the kept offset, not both")
+    if settings is not None:
+        return bench.zero(settings, gains)
+    if spec.zero_from is not None:
+        from hil.jobs.zerofile import read_zero_file
+
+        res, _ = read_zero_file(spec.zero_from)
+        bench.offset_rad = res.offset_rad
+        return res
+    return None
+
+
 def zero(spec: BenchSpec, settings: ZeroSettings, *, rate_hz: float = 2000.0) -> ZeroResult:
     """Run the contact-zeroing routine alone (prints nothing; the tool reports)."""
     bench, _ = _open_bench(spec, rate_hz)
@@ -228,7 +244,7 @@ def capture(out: str | Path, *, mode: str, spec: BenchSpec, rate_hz: float = 200
     limit = _force_limit_nm(spec)
     bench, config = _open_bench(spec, rate_hz)
     try:
-        z = bench.zero(zero_settings, gains) if zero_settings is not None else None
+        z = _zero(bench, spec, zero_settings, gains)
         meta = _metadata(spec, gains, rate_hz, mode, bench, config, {
             "command": "paper eq. (19)" if mode == "position" else "paper eq. (20)",
             "duration_s": float(duration_s),
@@ -306,7 +322,7 @@ def replay(out: str | Path, demo_paths: list[str | Path], *, spec: BenchSpec,
     limit = _force_limit_nm(spec)
     bench, config = _open_bench(spec, rate_hz)
     try:
-        z = bench.zero(zero_settings, gains) if zero_settings is not None else None
+        z = _zero(bench, spec, zero_settings, gains)
         meta = _metadata(spec, gains, rate_hz, method, bench, config, {
             "demo_mode": demos[0].mode,
             "requested_mode": requested,

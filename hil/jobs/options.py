@@ -105,6 +105,8 @@ def add_bench_args(p: argparse.ArgumentParser, *, rate: bool = True,
     if zero_flag:
         z.add_argument("--zero", action="store_true", default=None,
                        help="zero at contact first (also: [zero] enabled = true in --config)")
+        z.add_argument("--zero-from", type=Path, metavar="FILE",
+                       help="x = 0 at the contact point `hil zero --save FILE` kept")
     z.add_argument("--zero-force-nm", type=float, metavar="NM",
                    help="contact when the RFOB force exceeds this (default 0.02)")
     z.add_argument("--zero-speed-rad-s", type=float, metavar="RAD_S",
@@ -160,6 +162,7 @@ def bench_spec(args: argparse.Namespace, jf: JobFile) -> BenchSpec:
         pace=bool(args.pace),
         gap_rad=args.gap_rad if args.gap_rad is not None else j.gap_rad,
         link_flags=_link_flags(args, link),
+        zero_from=getattr(args, "zero_from", None),
     )
 
 

@@ -59,6 +59,7 @@ class ZeroResult:
     force_nm: float
     travel_time_s: float
     ticks: int
+    source: str = ""   # a zero file it was read from (hil.jobs.zerofile); "" = found now
 
 
 class ContactSearch:
