@@ -121,3 +121,30 @@ def test_gap_rad_refused_on_a_real_amplifier(capsys):
     plant = make_gripper("sponges", 1000.0)
     amp = SimulatedAmplifier(plant)
     assert int(ParamId.SIM_SAMPLES_CRC32) not in amp.params
+
+
+@pytest.mark.slow
+@pytest.mark.timeout(300)
+def test_bus_log_over_socketcand_has_one_time_base(socketcand_amp, tmp_path):
+    import subprocess
+    import sys
+    import time
+
+    import can
+
+    t0 = time.time()
+    log = tmp_path / "bus.blf"
+    assert _capture("--sample", "sponges", *_link(socketcand_amp), "--duration-s", 0.5,
+                    "-o", tmp_path / "a.mcap", "--bus-log", log) == 0
+    t1 = time.time()
+    frames = list(can.LogReader(log))
+    rx = [f for f in frames if f.is_rx]
+    tx = [f for f in frames if not f.is_rx]
+    assert len(rx) >= 500 and len(tx) >= 500
+    times = [f.timestamp for f in frames]
+    # the server stamps frames itself; the log keeps the host's clock for both directions
+    assert times == sorted(times) and t0 <= times[0] and times[-1] <= t1 + 1.0
+    out = subprocess.run([sys.executable, "-m", "can.player", "-i", "virtual", "-c", "x",
+                          "--ignore-timestamps", str(log)], capture_output=True, text=True,
+                         timeout=120)
+    assert out.returncode == 0, out.stderr

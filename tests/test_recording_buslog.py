@@ -62,9 +62,9 @@ def test_log_reader_reads_back_every_frame(tmp_path, suffix):
             assert got.is_fd == orig.is_fd
             assert bytes(got.data) == bytes(orig.data)
             assert got.dlc == orig.dlc
-        # python-can's writers keep times to 1 us (ASC: relative to the file start) / 10 us
-        assert rx_copy.timestamp - frames[1].timestamp == pytest.approx(
-            orig.timestamp - sent[0].timestamp, abs=2e-5)
+        # one host time base: the received copy is stamped when the host logged it, just
+        # after its sent copy (python-can's writers keep 1 us / 10 us)
+        assert 0.0 <= rx_copy.timestamp - tx_copy.timestamp < 0.05
     times = [f.timestamp for f in frames]
     assert times == sorted(times)
 
@@ -97,14 +97,20 @@ def test_can_player_tool_accepts_the_log(tmp_path):
 
 
 @pytest.mark.timeout(30)
-def test_frames_out_of_time_order_are_sorted(tmp_path):
-    # a frame stamped after a later-received one: ASC needs times in order
-    with BusLogger(tmp_path / "bus.asc") as logger:
-        for ts, can_id in ((10.0, 1), (10.002, 2), (10.001, 3)):
+@pytest.mark.parametrize("suffix", [".asc", ".blf"])
+def test_interface_stamps_of_another_time_base_are_not_mixed_in(tmp_path, suffix):
+    # a socketcand server's seconds since its start, an adapter's own clock, epoch time:
+    # the log keeps the host's clock for every frame, in the order the host saw them
+    import time
+
+    t0 = time.time()
+    with BusLogger(tmp_path / f"bus{suffix}") as logger:
+        for ts, can_id in ((12.5, 1), (t0, 2), (3.0, 3), (0.0, 4)):
             logger.log(can.Message(timestamp=ts, arbitration_id=can_id, data=b"x"), rx=True)
-    back = list(can.LogReader(tmp_path / "bus.asc"))
-    assert [b.arbitration_id for b in back] == [1, 3, 2]
-    assert [round(b.timestamp, 6) for b in back] == [0.0, 0.001, 0.002]
+    back = list(can.LogReader(tmp_path / f"bus{suffix}"))
+    assert [b.arbitration_id for b in back] == [1, 2, 3, 4]
+    times = [b.timestamp for b in back]
+    assert times == sorted(times) and times[-1] - times[0] < 1.0
 
 
 def test_bad_names_and_overwrite(tmp_path):

@@ -55,6 +55,7 @@ class BusLogger:
         self.n_frames = 0                # frames logged in total
         self._fd = os.open(self.spool_path, os.O_WRONLY | os.O_CREAT | os.O_TRUNC, 0o644)
         self._closed = False
+        self._last_ts = 0.0
         self._pack = _FRAME.pack_into    # bound once: the hot path does no lookups
 
     def log(self, msg: can.Message, rx: bool) -> None:
@@ -66,8 +67,13 @@ class BusLogger:
             | (_RX if rx else 0)
         )
         data = msg.data  # a bytearray: struct packs it without a copy
-        # frames the driver built itself carry no timestamp
-        ts = msg.timestamp or time.time()
+        # one host time base for both directions: the host's clock when it saw the frame,
+        # never the interface's own stamp (a socketcand server's, an adapter's), kept
+        # non-decreasing so a reader sees monotonic timestamps
+        ts = time.time()
+        if ts < self._last_ts:
+            ts = self._last_ts
+        self._last_ts = ts
         self._pack(self._buf, self._n * FRAME_BYTES, ts, msg.arbitration_id, flags, msg.dlc,
                    len(data), data)
         self._n += 1
