@@ -53,7 +53,7 @@ def test_slcan_commands_python_can_sends_get_adapter_replies(slcan):
     server, host = slcan
     # exactly what python-can's slcanBus.__init__ sends with bitrate=1000000
     reply, _ = slcan_cmd(server, host, b"C\rS8\r\rO\rO\r")
-    assert reply == b"\r\r\r\r\r"
+    assert reply == b"\r\r\r\r\a"   # a real adapter refuses the second O (already open)
     assert server.is_open and server.host_bitrate == 1_000_000
     assert slcan_cmd(server, host, b"V\r")[0] == b"V1013\r"
     assert slcan_cmd(server, host, b"N\r")[0] == b"NSIM1\r"
@@ -84,7 +84,7 @@ def test_slcan_closed_channel_and_bitrate_mismatch(slcan):
     slcan_cmd(server, host, b"S6\rO\r")  # 500 kbit/s on a 1 Mbit/s bus
     reply, frames = slcan_cmd(server, host, line)
     assert frames == [] and server.bus_errors == 1
-    assert slcan_cmd(server, host, b"F\r")[0] == b"F08\r"  # bus error flag
+    assert slcan_cmd(server, host, b"F\r")[0] == b"F80\r"  # bit 7: bus error
     server.write_frame(MessageType.TELEMETRY, bytes(8))
     assert select.select([host], [], [], 0.05)[0] == []  # nothing gets through either way
 
@@ -199,4 +199,95 @@ def test_slcan_over_tcp_second_client_is_turned_away():
         assert got == b"V1013\r"          # the first client still owns the link
     finally:
         first.close()
+        srv.close()
+
+
+# (host sends, adapter answers) from closed, byte for byte, as a Lawicel/CANable adapter
+LAWICEL_TABLE = [
+    (b"F\r", b"\a"),            # status flags only while open
+    (b"Z1\r", b"\r"),           # timestamps on: only while closed
+    (b"S8\r", b"\r"),
+    (b"O\r", b"\r"),
+    (b"O\r", b"\a"),            # already open
+    (b"L\r", b"\a"),
+    (b"Z0\r", b"\a"),           # not while open
+    (b"S6\r", b"\a"),           # no bitrate change while open
+    (b"F\r", b"F00\r"),
+    (b"V\r", b"V1013\r"),
+    (b"N\r", b"NSIM1\r"),
+    (b"r1238\r", b""),          # a valid RTR frame: sent, no reply (as t)
+    (b"R123456788\r", b""),
+    (b"t12"+b"3\r", b"\a"),     # malformed: no DLC
+    (b"t8001AA\r", b"\a"),      # 11-bit id out of range
+    (b"C\r", b"\r"),
+    (b"t1231AA\r", b"\a"),      # closed: nothing is transmitted
+    (b"L\r", b"\r"),            # listen only
+    (b"t1231AA\r", b"\a"),      # ... transmits nothing
+    (b"C\r", b"\r"),
+]
+
+
+def _slcan_exchange(srv, fd, send: bytes) -> bytes:
+    import os
+    import select as _select
+    import time as _time
+
+    os.write(fd, send)
+    got = b""
+    deadline = _time.monotonic() + 0.3
+    while _time.monotonic() < deadline:
+        srv.read_frames()
+        if _select.select([fd], [], [], 0.01)[0]:
+            got += os.read(fd, 256)
+            if got.endswith((b"\r", b"\a")):
+                break
+    return got
+
+
+def test_slcan_server_answers_the_lawicel_table_byte_for_byte():
+    import os
+    import termios
+
+    from hil.sim.slcan_server import SlcanServer
+
+    srv = SlcanServer(1)
+    fd = os.open(srv.path, os.O_RDWR | os.O_NOCTTY | os.O_NONBLOCK)
+    try:
+        attrs = termios.tcgetattr(fd)
+        attrs[3] &= ~(termios.ICANON | termios.ECHO)
+        termios.tcsetattr(fd, termios.TCSANOW, attrs)
+        answers = [(send, _slcan_exchange(srv, fd, send)) for send, _ in LAWICEL_TABLE]
+        assert answers == LAWICEL_TABLE
+    finally:
+        os.close(fd)
+        srv.close()
+
+
+def test_slcan_server_extended_frame_is_not_our_11_bit_one_and_z1_stamps():
+    import os
+    import time as _time
+
+    from hil.sim.slcan_server import SlcanServer
+
+    srv = SlcanServer(1)
+    fd = os.open(srv.path, os.O_RDWR | os.O_NOCTTY | os.O_NONBLOCK)
+    try:
+        ident = can_id(MessageType.IDENTITY_REQUEST, 1)
+        os.write(fd, b"Z1\rS8\rO\r" + b"T%08X0\r" % ident + b"t%03X0\r" % ident)
+        frames = []
+        deadline = _time.monotonic() + 1
+        while not frames and _time.monotonic() < deadline:
+            frames += srv.read_frames()
+            _time.sleep(0.005)
+        assert frames == [(MessageType.IDENTITY_REQUEST, b"")]   # the 29-bit one is dropped
+        os.read(fd, 256)
+        srv.write_frame(MessageType.TELEMETRY, bytes(8))
+        _time.sleep(0.05)
+        line = os.read(fd, 256)
+        tel = can_id(MessageType.TELEMETRY, 1)
+        assert line.startswith(b"t%03X8%s" % (tel, b"00" * 8)) and line.endswith(b"\r")
+        assert len(line) == len(b"t%03X8" % tel) + 16 + 4 + 1   # Z1: 4 hex digits of ms
+        assert int(line[-5:-1], 16) < 60000
+    finally:
+        os.close(fd)
         srv.close()

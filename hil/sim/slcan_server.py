@@ -10,11 +10,17 @@ host sends                  adapter answers
 ``C\\r`` close channel        ``\\r``
 ``S0\\r`` .. ``S8\\r`` bitrate  ``\\r`` (``\\a`` while the channel is open)
 ``\\r`` (empty FD-rate code)  ``\\r``
-``O\\r`` / ``L\\r`` open        ``\\r``
+``O\\r`` / ``L\\r`` open        ``\\r`` (``\\a`` if already open; ``L``: listen only)
+``Z0\\r`` / ``Z1\\r``          ``\\r`` while closed (``\\a`` while open); Z1: frames to
+                            the host end in a 4-hex-digit millisecond stamp
 ``V\\r`` version              ``V1013\\r``
 ``N\\r`` serial number        ``NSIM1\\r``
-``F\\r`` status flags         ``Fxx\\r`` (bit 3 set: bus errors, bitrate mismatch)
-``tIIIL<hex>\\r`` frame       nothing (python-can does not read a reply)
+``F\\r`` status flags         ``Fxx\\r`` while open (bit 7: bus error, a bitrate
+                            mismatch); ``\\a`` while closed
+``tIIIL<hex>\\r`` frame       nothing (python-can does not read a reply); ``\\a``
+                            while closed or listen-only, or malformed
+``TIIIIIIIIL..`` / ``r``/``R``  29-bit and RTR frames: accepted, never taken for
+                            the protocol's 11-bit data frames
 ==========================  ===============================================
 
 Frames to the host are ``tIIIL<hex>\\r`` (``T`` for 29-bit ids). A frame sent
@@ -25,6 +31,8 @@ flags report bus errors.
 """
 
 from __future__ import annotations
+
+import time
 
 from firmware_protocol.enums import MessageType
 from hil.sim.ports import CanIdMap, DevicePort, Frame, PtyPair, TcpStream
@@ -57,6 +65,8 @@ class SlcanServer(DevicePort):
         self.bus_bitrate = bus_bitrate
         self.host_bitrate: int | None = None
         self.is_open = False
+        self.listen_only = False
+        self.timestamps = False  # Z1
         self.ids = CanIdMap(node_id)
         self._buf = bytearray()
         self.refused = 0  # frames or commands answered with BEL
@@ -100,37 +110,47 @@ class SlcanServer(DevicePort):
             replies += OK
             return None
         c = line[:1]
-        if c in b"tT":
-            ext = c == b"T"
+        if c in b"tTrR":
+            ext = c in b"TR"
+            remote = c in b"rR"
             n = 8 if ext else 3
             try:
+                if len(line) < 2 + n:
+                    raise ValueError("short")
                 arb = int(line[1 : 1 + n], 16)
                 dlc = int(line[1 + n : 2 + n])
-                data = bytes.fromhex(line[2 + n : 2 + n + 2 * dlc].decode())
+                data = b"" if remote else bytes.fromhex(line[2 + n : 2 + n + 2 * dlc].decode())
             except ValueError:
                 self.refused += 1
                 replies += ERROR
                 return None
-            if len(data) != dlc or dlc > 8:
+            if (not remote and len(data) != dlc) or dlc > 8 or arb > (0x1FFFFFFF if ext
+                                                                     else 0x7FF):
                 self.refused += 1
                 replies += ERROR
                 return None
-            if not self.is_open:
+            if not self.is_open or self.listen_only:
+                # closed, or opened with L (listen only): the adapter transmits nothing
                 self.refused += 1
                 replies += ERROR
                 return None
             if not self.bus_ok:
                 self.bus_errors += 1
                 return None
-            t = self.ids.lookup(arb, data, extended=ext)
+            t = self.ids.lookup(arb, data, extended=ext, remote=remote)
             return (t, data) if t is not None else None
         cmd = line.decode(errors="replace")
         if cmd == "C":
             self.is_open = False
             replies += OK
         elif cmd in ("O", "L"):
-            self.is_open = True
-            replies += OK
+            if self.is_open:   # Lawicel: open only from closed
+                self.refused += 1
+                replies += ERROR
+            else:
+                self.is_open = True
+                self.listen_only = cmd == "L"
+                replies += OK
         elif cmd in BITRATE_CODES:
             if self.is_open:
                 self.refused += 1
@@ -138,7 +158,14 @@ class SlcanServer(DevicePort):
             else:
                 self.host_bitrate = BITRATE_CODES[cmd]
                 replies += OK
-        elif cmd[:1] == "s" or cmd in ("Y2", "Y5") or cmd[:1] in "MmZ":
+        elif cmd in ("Z0", "Z1"):
+            if self.is_open:   # Lawicel: the timestamp setting changes only while closed
+                self.refused += 1
+                replies += ERROR
+            else:
+                self.timestamps = cmd == "Z1"
+                replies += OK
+        elif cmd[:1] == "s" or cmd in ("Y2", "Y5") or cmd[:1] in "Mm":
             replies += OK
         elif cmd == "V":
             replies += b"V1013\r"
@@ -147,8 +174,13 @@ class SlcanServer(DevicePort):
         elif cmd == "N":
             replies += b"NSIM1\r"
         elif cmd == "F":
-            flags = 0x08 if self.is_open and not self.bus_ok else 0x00
-            replies += f"F{flags:02X}\r".encode()
+            if not self.is_open:   # Lawicel: status flags only while open
+                self.refused += 1
+                replies += ERROR
+            else:
+                # bit 7: bus error (a mismatched bitrate); bit 3 would be a data overrun
+                flags = 0x80 if not self.bus_ok else 0x00
+                replies += f"F{flags:02X}\r".encode()
         else:
             self.refused += 1
             replies += ERROR
@@ -161,10 +193,12 @@ class SlcanServer(DevicePort):
             return
         arb = self.ids.tx[msg_type]
         if arb > 0x7FF:
-            line = b"T%08X%d%s\r" % (arb, len(payload), payload.hex().upper().encode())
+            line = b"T%08X%d%s" % (arb, len(payload), payload.hex().upper().encode())
         else:
-            line = b"t%03X%d%s\r" % (arb, len(payload), payload.hex().upper().encode())
-        self.pty.write(line)
+            line = b"t%03X%d%s" % (arb, len(payload), payload.hex().upper().encode())
+        if self.timestamps:   # Z1: milliseconds 0..59999, 4 hex digits
+            line += b"%04X" % (int(time.monotonic() * 1000) % 60000)
+        self.pty.write(line + b"\r")
 
     def close(self) -> None:
         self.pty.close()
