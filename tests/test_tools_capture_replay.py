@@ -116,7 +116,10 @@ def test_report_prints_summary_and_writes_figures(runs, capsys, tmp_path):
         for kind in ("response", "alpha", "estimates"):
             png = (tmp_path / f"{stem}-{kind}.png").read_bytes()
             assert png[:8] == b"\x89PNG\r\n\x1a\n" and len(png) > 10_000
-    # figures are not overwritten without --force
+    # its own figures of the same recording are rewritten; anything else needs --force
+    assert hil("report", runs / "mrs.mcap", "--figures", tmp_path) == 0
+    (tmp_path / "mrs-response.png").write_bytes(b"someone else's")
+    capsys.readouterr()
     assert hil("report", runs / "mrs.mcap", "--figures", tmp_path) == 2
     assert "mrs-response.png already exists; pass --force" in capsys.readouterr().err
 
