@@ -32,6 +32,7 @@ import can
 
 from firmware_protocol.can_ids import can_id
 from firmware_protocol.enums import MessageType, StateCommand
+from firmware_protocol.messages import MESSAGES
 from hil.drivers.canmsg import FrameMessage
 from hil.sim.amplifier import SimulatedAmplifier
 
@@ -75,19 +76,26 @@ _QUICK_STOP = bytes([int(StateCommand.QUICK_STOP)])
 
 
 class CanIdMap:
-    """Arbitration id <-> MessageType for one node, built once."""
+    """Arbitration id <-> MessageType for one node, built once. ``broadcast``: also receive
+    the node-0 ids of the messages that may be broadcast (QUICK_STOP, IDENTITY_REQUEST)."""
 
-    def __init__(self, node_id: int) -> None:
+    def __init__(self, node_id: int, broadcast: bool = False) -> None:
+        self.node_id = node_id
         self.tx = {t: can_id(t, node_id) for t in MessageType}
         self.rx = {v: k for k, v in self.tx.items()}
-        # node 0 (docs/protocol.md): STATE_CONTROL's QUICK_STOP and IDENTITY_REQUEST
+        if broadcast:
+            for t in MessageType:
+                if MESSAGES[t].broadcast_ok:
+                    self.rx[can_id(t, 0)] = t
+        # node 0 (docs/protocol.md): STATE_CONTROL's QUICK_STOP and IDENTITY_REQUEST, always
         self.broadcast = {can_id(MessageType.STATE_CONTROL, 0): MessageType.STATE_CONTROL,
                           can_id(MessageType.IDENTITY_REQUEST, 0): MessageType.IDENTITY_REQUEST}
 
     def lookup(self, arb: int, data: bytes, *, extended: bool = False,
                remote: bool = False) -> MessageType | None:
         """The message a received frame is for this node, or None: 29-bit and RTR frames
-        are not the protocol's; a broadcast STATE_CONTROL counts only as QUICK_STOP."""
+        are not the protocol's; a broadcast STATE_CONTROL counts only as QUICK_STOP
+        (unless ``broadcast`` delivers every node-0 frame to a core that decides itself)."""
         if extended or remote:
             return None
         t = self.rx.get(arb)
@@ -97,6 +105,17 @@ class CanIdMap:
         if t is MessageType.STATE_CONTROL and data[:1] != _QUICK_STOP:
             return None
         return t
+
+
+def accept_broadcast(port: DevicePort) -> DevicePort:
+    """Make a CAN or serial port deliver broadcast frames (node 0) too (the C core's
+    behaviour, as docs/protocol.md requires)."""
+    ids = getattr(port, "ids", None)
+    if isinstance(ids, CanIdMap):
+        port.ids = CanIdMap(ids.node_id, broadcast=True)
+    if hasattr(port, "accept_broadcast"):
+        port.accept_broadcast = True
+    return port
 
 
 class BusPort(DevicePort):
