@@ -131,7 +131,8 @@ class LinkBench:
         drv.connect()   # refuses another rate (CONTROL_PERIOD_US) before anything else
         if self.sim is None:
             result, crc = drv.try_param(ParamId.SIM_SAMPLES_CRC32)
-            if result == ParamResult.OK:
+            # 0: a table that merely holds the id (the C core's generic table), no simulator
+            if result == ParamResult.OK and crc:
                 self.simulated = True
                 self._set_up_simulation(int(crc))
             elif self.spec.gap_rad is not None:
