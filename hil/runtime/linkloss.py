@@ -127,13 +127,13 @@ def run_trials(link, rate_hz: float, n: int, *, mute_after: int = 50,
                 break
             drv.connect()  # learn the device's sequence again: it missed the last commands
             drv.write_param(ParamId.SIM_MUTE_AFTER_COMMANDS, mute_after)
-            drv.enable()
             sent: list[float] = []
             rq0 = 0.0
             last_fresh = -1
             last_seq = -1
-            t0 = time.perf_counter() + period
             try:
+                drv.enable()   # a stall right after ENABLE trips the strict watchdog too
+                t0 = time.perf_counter() + period
                 for k in range(mute_after + 100):
                     _sleep_until(t0 + k * period)
                     if k == mute_after:
