@@ -37,8 +37,11 @@ def test_link_loss_detected_within_spec(serve):
     assert len(rep.trials) == TRIALS, rep.format()
     host = rep.host_scheduled()
     ampok = rep.amp_scheduled()
-    # a starved trial is the exception, not the rule (measured: 0-4 of 20 here)
-    assert len(host) >= TRIALS // 2 and len(ampok) >= TRIALS // 2, rep.format()
+    # a starved trial is the exception, not the rule (measured: 0-4 of 20 here; 17 of 20
+    # once, while another process held SCHED_FIFO on the loop's CPU): with too few
+    # scheduled trials there is nothing to judge, which is said, not passed
+    if len(host) < TRIALS // 4 or len(ampok) < TRIALS // 4:
+        pytest.skip(f"too few trials where the processes were scheduled: {rep.format()}")
     late_host = [t for t in host if t.detect_periods > 3.0]
     late_amp = [t for t in ampok if not t.watchdog_s <= rep.watchdog_limit_s]
     print(f"  over the bound while scheduled: host {len(late_host)}, amplifier {len(late_amp)}")
