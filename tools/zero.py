@@ -26,6 +26,9 @@ def add_subparser(subparsers) -> None:
         description="Close under position control at a slow speed until the RFOB force "
                     "exceeds a small threshold; the position there becomes x = 0.",
         epilog=EPILOG, formatter_class=argparse.RawDescriptionHelpFormatter)
+    from tools.runargs import add_clear_faults_arg
+
+    add_clear_faults_arg(p)
     add_bench_args(p, duration=False, zero_flag=False)
     p.add_argument("--save", type=Path, metavar="FILE",
                    help="keep the offset in FILE (TOML) for 'capture/replay --zero-from FILE'")
@@ -39,6 +42,7 @@ def run(args: argparse.Namespace) -> int:
 
     jf = job_file(args)
     spec = bench_spec(args, jf)
+    spec.clear_faults = args.clear_faults
     rate, _ = rate_duration(args, jf)
     if args.save is not None and args.save.exists() and not args.force:
         from hil.errors import RecordingError

@@ -30,8 +30,9 @@ from hil.errors import RecordingError, UsageError
 from hil.jobs.jobwriter import JobWriter
 from hil.jobs.progress import LiveProgress
 from hil.jobs.simbench import SimDirectBench, ZeroResult, ZeroSettings
-from hil.recording.analysis import recording_quantity, rmse_summary
+from hil.recording.analysis import link_health, recording_quantity, rmse_summary
 from hil.recording.demo import IdenticalDemonstrationsWarning, check_replay_pair, to_demonstration
+from hil.recording.live import LiveConfig
 from hil.recording.reader import Recording, read_recording
 from hil.recording.units import infer_units
 from hil.runtime.config import load_safety_config
@@ -67,6 +68,8 @@ class BenchSpec:
     zero_from: Path | None = None   # x = 0 from a file `hil zero --save` wrote
     # --interface, --bitrate, --can-option, ... (hil.drivers.link_config.link_from_args)
     link_flags: dict = field(default_factory=dict)
+    live: LiveConfig | None = None  # a Foxglove WebSocket live view, from the file's writer
+    clear_faults: bool = False  # FAULT_RESET a latched amplifier fault first (links only)
 
     @property
     def simulated_direct(self) -> bool:
@@ -135,6 +138,9 @@ def _open_bench(spec: BenchSpec, rate_hz: float, cycle: GraspCycle | None = None
         if spec.bus_log is not None:
             raise UsageError("--bus-log: the in-process simulated bench has no bus; give a "
                              "--link (e.g. virtual) to log CAN frames")
+        if spec.clear_faults:
+            raise UsageError("--clear-faults: the in-process simulated bench has no amplifier; "
+                             "give a --link too")
         if spec.channel is not None or spec.watchdog_ms is not None:
             raise UsageError("--channel/--watchdog-ms: the in-process simulated bench has no "
                              "link and no amplifier; give a --link too")
@@ -198,6 +204,7 @@ def _run(bench, ctrl: Controller, writer: JobWriter, spec: BenchSpec, quantity: 
         summary["runtime"] = {"rmse_position_rad": rr.rmse_position_rad,
                               "rmse_force_nm": rr.rmse_force_nm, "overruns": rr.overruns,
                               "dropped": rr.dropped}
+        summary["link_health"] = link_health(rr.summary())
     else:
         writer.close(reason, summary)
     return reason, summary, len(log)
@@ -302,7 +309,7 @@ def capture(out: str | Path, *, mode: str, spec: BenchSpec, rate_hz: float = 200
         })
         writer = JobWriter(out, kind="demonstration", metadata=meta, channels=bench.dtype,
                            units=_units(bench.dtype), reference_position_rad=ref_x,
-                           reference_force_nm=ref_f, force=force,
+                           reference_force_nm=ref_f, force=force, live=spec.live,
                            progress=LiveProgress(label=f"capture {mode} on {spec.sample}",
                                                  duration_s=duration_s, rate_hz=rate_hz,
                                                  force_limit_nm=limit, enabled=progress))
@@ -397,7 +404,7 @@ def replay(out: str | Path, demo_paths: list[str | Path], *, spec: BenchSpec,
         })
         writer = JobWriter(out, kind="run", metadata=meta, channels=bench.dtype,
                            units=_units(bench.dtype), reference_position_rad=ref_x,
-                           reference_force_nm=ref_f, force=force,
+                           reference_force_nm=ref_f, force=force, live=spec.live,
                            progress=LiveProgress(label=f"replay {method} on {spec.sample}",
                                                  duration_s=demos[0].duration_s,
                                                  rate_hz=rate_hz, force_limit_nm=limit,

@@ -13,16 +13,17 @@ link the amplifier is whatever answers on it (the real one, or ``hil sim-amp``).
 from __future__ import annotations
 
 import argparse
+import logging
 from dataclasses import asdict
 from pathlib import Path
 
 import numpy as np
 
-from firmware_protocol.enums import ParamResult
+from firmware_protocol.enums import DeviceState, FaultCode, ParamResult
 from firmware_protocol.params import ParamId
 from hil.drivers.amplifier import AmplifierDriver, Telemetry
 from hil.drivers.link_config import link_from_args, load_link, resolve_link_path
-from hil.errors import SafetyTripError, UsageError
+from hil.errors import AmplifierFaultError, DriverError, SafetyTripError, UsageError
 from hil.jobs.options import LINK_FLAGS
 from hil.jobs.simbench import ContactSearch, ZeroResult, ZeroSettings
 from hil.recording.buslog import BusLogger, LoggingBus
@@ -32,6 +33,8 @@ from hil.runtime.realtime import RealtimeSession
 from hil.runtime.run import BenchRun
 from hil.runtime.scheduler import STOP_OVERRUN, Scheduler
 from hil.runtime.supervisor import Supervisor
+
+log = logging.getLogger(__name__)
 
 
 class ZeroedTelemetry:
@@ -129,6 +132,8 @@ class LinkBench:
         if drv.identity is not None:
             return
         drv.connect()   # refuses another rate (CONTROL_PERIOD_US) before anything else
+        if getattr(self.spec, "clear_faults", False):
+            self._clear_faults()
         if self.sim is None:
             result, crc = drv.try_param(ParamId.SIM_SAMPLES_CRC32)
             # 0: a table that merely holds the id (the C core's generic table), no simulator
@@ -179,6 +184,24 @@ class LinkBench:
         drv.write_param(ParamId.SIM_RESET, 1)
         # the new plant is at rest at 0: read the start position again
         drv.connect()
+
+    def _clear_faults(self) -> None:
+        """--clear-faults: FAULT_RESET if the amplifier holds a latched fault (what ``hil
+        fault-reset`` does), refused like it while the cause persists."""
+        drv = self.driver
+        if drv.state != DeviceState.FAULT:
+            return
+        try:
+            name = FaultCode(drv.fault_code).name
+        except ValueError:
+            name = f"code {drv.fault_code}"
+        try:
+            drv.fault_reset()
+        except AmplifierFaultError as exc:
+            raise DriverError(f"--clear-faults: the amplifier kept its latched fault {name}, "
+                              f"its cause persists: {exc}") from None
+        log.warning("cleared the amplifier's latched fault %s before the run (--clear-faults)",
+                    name)
 
     def zero(self, settings: ZeroSettings, gains) -> ZeroResult:
         """Close slowly until contact, paced by the runtime's scheduler under the same
