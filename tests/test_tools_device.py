@@ -80,7 +80,8 @@ def test_info_over_a_separate_process(sim_link, capsys):
     # 50 IDENTITY round trips, none lost (a loopback link to a process of this machine)
     assert h["requests"] == 50 and h["answered"] == 50 and h["lost"] == 0, h
     assert 0 < h["rtt_median_ms"] <= h["rtt_max_ms"] < 500, h
-    assert set(info["params"]) == {p.name for p in P.PARAMS.values()}
+    # every device parameter; the simulation-only SIM_* ones (ids >= 0x20) are not listed
+    assert set(info["params"]) == {p.name for p in P.PARAMS.values() if int(p.id) < 0x20}
     assert hil("info", "--link", sim_link) == 0
     out = capsys.readouterr().out
     assert "state: DISABLED" in out and "latched fault: none" in out and "50/50" in out
@@ -108,7 +109,8 @@ def test_params_round_trip_over_a_separate_process(sim_link, tmp_path, capsys):
     assert "read-only" in capsys.readouterr().err
     assert hil("params", "restore", a, "--link", sim_link) == 0
     out = capsys.readouterr().out
-    assert "3 written, 3 already equal" in out and "equals the file" in out
+    # control_period_us is the fourth writable parameter that already equals the file
+    assert "3 written, 4 already equal" in out and "equals the file" in out
     assert hil("params", "dump", "--link", sim_link, "-o", b) == 0
     assert params_of(b) == before
     assert tomllib.loads(b.read_text())["identity"] == tomllib.loads(a.read_text())["identity"]

@@ -60,11 +60,11 @@ def add_subparser(subparsers) -> None:
 
 
 def _list(args: argparse.Namespace) -> int:
-    from firmware_protocol.params import PARAMS
+    from hil.jobs.params import DEVICE_PARAMS
 
     rows = [{"name": p.name, "id": int(p.id), "unit": p.unit, "min": p.lo, "max": p.hi,
              "default": p.default, "read_only": p.read_only, "meaning": p.doc}
-            for p in PARAMS.values()]
+            for p in DEVICE_PARAMS]
     if args.json:
         print(json.dumps(rows, indent=2))
         return 0

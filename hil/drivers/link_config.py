@@ -27,7 +27,7 @@ import argparse
 from pathlib import Path
 from typing import Annotated, Literal
 
-from pydantic import Field
+from pydantic import Field, model_validator
 
 from hil.config import CONFIG_DIR, LinkTimeouts, StrictModel, config_names, read_toml, validate
 from hil.errors import ConfigError
@@ -73,6 +73,18 @@ class LinkConfig(StrictModel):
     spin_us: Annotated[float, Field(ge=0, le=10_000)] = 0.0
     can: CanLinkConfig | None = None
     serial: SerialLinkConfig | None = None
+
+    @model_validator(mode="before")
+    @classmethod
+    def _old_timeout_key(cls, data):
+        """A link file of the first release names telemetry_timeout_periods at the top
+        level: it is the [timeouts] key of the same name."""
+        if isinstance(data, dict) and "telemetry_timeout_periods" in data:
+            data = dict(data)
+            t = dict(data.get("timeouts") or {})
+            t.setdefault("telemetry_timeout_periods", data.pop("telemetry_timeout_periods"))
+            data["timeouts"] = t
+        return data
 
     @property
     def period_s(self) -> float:

@@ -167,8 +167,13 @@ class LinkBench:
         spec, drv = self.spec, self.driver
         samples = load_samples(spec.samples_path)
         if spec.sample is None:
-            raise UsageError(f"the amplifier on {self.label} is simulated: name the sample in "
-                             f"it with --sample (one of: {', '.join(samples)})")
+            # no --sample: the run takes the simulator's own, and says so in its file
+            index = int(drv.read_param(ParamId.SIM_SAMPLE_INDEX))
+            names = list(samples)
+            if not 0 <= index < len(names):
+                raise UsageError(f"the amplifier on {self.label} is simulated: name the sample "
+                                 f"in it with --sample (one of: {', '.join(names)})")
+            spec.sample = names[index]
         if spec.sample not in samples:
             raise UsageError(f"no sample named {spec.sample!r} in {spec.samples_path} (known: "
                              f"{', '.join(samples)})")

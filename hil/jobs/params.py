@@ -21,9 +21,13 @@ from firmware_protocol.params import PARAMS, ParamSpec
 from hil.errors import UsageError
 from hil.jobs.device import Device, read_state
 
-PARAM_BY_NAME: dict[str, ParamSpec] = {p.name: p for p in PARAMS.values()}
-WRITABLE: list[ParamSpec] = [p for p in PARAMS.values() if not p.read_only]
-IDENTITY_PARAMS: list[ParamSpec] = [p for p in PARAMS.values() if p.read_only]
+# the simulation-only parameters (SIM_*, ids >= 0x20: sample, reset, ...) are not the
+# device's settings: a real amplifier does not have them, and restoring one would put a
+# fresh plant in a simulator; they are left out of list/get/dump/restore
+DEVICE_PARAMS: list[ParamSpec] = [p for p in PARAMS.values() if int(p.id) < 0x20]
+PARAM_BY_NAME: dict[str, ParamSpec] = {p.name: p for p in DEVICE_PARAMS}
+WRITABLE: list[ParamSpec] = [p for p in DEVICE_PARAMS if not p.read_only]
+IDENTITY_PARAMS: list[ParamSpec] = [p for p in DEVICE_PARAMS if p.read_only]
 # identity values a restore must find equal (another kind of device: refused)
 MUST_MATCH = ("vendor_id", "product_id")
 DUMP_FORMAT = 1
@@ -47,7 +51,7 @@ def physical(p: ParamSpec, value: float) -> float | int:
 
 def read_params(dev: Device, names: list[str] | None = None) -> dict[str, float | int]:
     """Values of ``names`` (default every parameter), in the units of PARAMS."""
-    specs = [spec_named(n) for n in names] if names else list(PARAMS.values())
+    specs = [spec_named(n) for n in names] if names else list(DEVICE_PARAMS)
     return {p.name: physical(p, dev.driver.read_param(p.id)) for p in specs}
 
 
