@@ -91,9 +91,9 @@ def test_sample_agreed_and_refusals_over_a_separate_sim_amp(socketcand_amp, tmp_
     err = capsys.readouterr().err.strip()
     assert err.startswith("error: the simulated amplifier") and "another samples file" in err
     assert len(err.splitlines()) == 1 and not out.exists()
-    # no sample named: refused (a simulated amplifier needs one)
-    assert _capture(*link, "-o", out) == 2
-    assert "is simulated: name the sample" in capsys.readouterr().err
+    # no sample named: the run takes the simulator's own and says so in its file
+    assert _capture(*link, "--duration-s", 0.3, "-o", out) == 0
+    assert read_recording(out).sample == "hard_springs"   # SimAmpProcess's default
     # a shortened run leaves the plant pressed; the next run starts from a fresh plant
     assert _capture("--sample", "hard_springs", *link, "--duration-s", 0.6,
                     "-o", tmp_path / "short.mcap") == 0
