@@ -70,5 +70,6 @@ def test_random_samples_and_samples_exclude_each_other(tmp_path, capsys):
                  "configs/samples/table2.toml"]) == 2
     assert capsys.readouterr().err.startswith("error: --random-samples draws its own rows")
     assert main(["reproduce", "--out", str(out), "--random-samples", "0"]) == 2
-    assert capsys.readouterr().err == "error: --random-samples 0: must be >= 1 and <= 1000\n"
+    assert capsys.readouterr().err == ("error: argument --random-samples: must be an integer >= 1 "
+                                       "and <= 1000, got '0' (see 'hil reproduce --help')\n")
     assert not out.exists()

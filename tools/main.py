@@ -115,7 +115,9 @@ def configure_logging(verbose: int, debug: bool = False) -> None:
 
 
 def build_parser() -> argparse.ArgumentParser:
-    parser = argparse.ArgumentParser(
+    from hil.argtypes import OneLineParser
+
+    parser = OneLineParser(
         prog="hil",
         description="Hardware-in-the-loop position/force control of a 1-DOF gripper.",
         epilog="Run 'hil COMMAND --help' for a command's options and examples.",
@@ -147,7 +149,12 @@ def main(argv: list[str] | None = None) -> int:
     debug = bool(opts["debug"] or os.environ.get("HIL_DEBUG"))
     configure_logging(int(opts["verbose"]), debug)
     parser = build_parser()
-    args = parser.parse_args(argv)
+    try:
+        args = parser.parse_args(argv)
+    except SystemExit as exc:
+        if exc.code:  # a bad option, already printed as one line: the caller gets exit 2
+            return int(exc.code) if isinstance(exc.code, int) else 2
+        raise  # --help
     args.debug = debug
     args.verbose = int(opts["verbose"])
     if not getattr(args, "func", None):
@@ -163,6 +170,12 @@ def main(argv: list[str] | None = None) -> int:
     except KeyboardInterrupt:
         print("interrupted", file=sys.stderr)
         return 130
+    except Exception as exc:  # a bug: still one line for the user, the traceback on request
+        if debug:
+            raise
+        print(f"error: internal error: {type(exc).__name__}: {exc} (a bug; run with --debug "
+              "for the traceback)", file=sys.stderr)
+        return 3
 
 
 if __name__ == "__main__":

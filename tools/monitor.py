@@ -10,6 +10,8 @@ import select
 import sys
 import time
 
+from hil.argtypes import finite_float, int_range
+
 EPILOG = """\
 examples:
   hil monitor --link can0                        # the bench bus, while a capture runs
@@ -35,11 +37,11 @@ def add_subparser(subparsers) -> None:
                    help="link config: configs/links/NAME.toml or a path (CAN links)")
     g.add_argument("--interface", metavar="NAME", help="python-can interface (instead of --link)")
     g.add_argument("--channel", metavar="CHANNEL", help="CAN channel (overrides the link's)")
-    g.add_argument("--bitrate", type=int, metavar="BIT_S", help="CAN bitrate (with --interface)")
+    g.add_argument("--bitrate", type=int_range(1, 1_000_000), metavar="BIT_S", help="CAN bitrate (with --interface)")
     p.add_argument("--identify", action="store_true",
                    help="send one IDENTITY_REQUEST first (the link's node, or broadcast)")
-    p.add_argument("--duration-s", type=float, metavar="S", help="stop after this long")
-    p.add_argument("--refresh-hz", type=float, default=4.0, metavar="HZ",
+    p.add_argument("--duration-s", type=finite_float(0, 86_400, lo_open=True), metavar="S", help="stop after this long")
+    p.add_argument("--refresh-hz", type=finite_float(0, 1000, lo_open=True), default=4.0, metavar="HZ",
                    help="screen refreshes per second (default 4)")
     p.add_argument("--json", action="store_true",
                    help="no live view: print one JSON document of what was seen at the end")

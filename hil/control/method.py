@@ -10,7 +10,8 @@ One tick, given the measured joint position:
    response for MRS (eq. 6), or the alpha blend of two demonstrations,
    eqs. (10)-(18); FORCE_HANDOVER (force demonstrations that let go) moves the
    law's weights between position and force control at contact and release
-   (hil.control.handover);
+   (hil.control.handover); then both commands are slewed at the safety's command
+   rate limits (:func:`hil.safety.rate.limit_command_rates`);
 6. the control law, eqs. (2)-(6), plus the multisine excitation, eqs. (8)-(9).
 
 All state lives in preallocated numpy records; the tick is compiled with numba.
@@ -37,6 +38,7 @@ from hil.control.observers import make_observer, observer_step
 from hil.errors import UsageError
 from hil.estimation.impedance import STATUS_OK, EstimatorBuffers, estimator_step
 from hil.safety.config import LimitsConfig
+from hil.safety.rate import RATE_FIELDS, limit_command_rates, set_command_rate_limits
 
 
 class ControlMode(enum.IntEnum):
@@ -96,6 +98,7 @@ CTRL_DTYPE = np.dtype(
         ("tick", "i8"),
     ]
     + HANDOVER_FIELDS
+    + RATE_FIELDS  # the command rate limiter's limits and state (hil.safety.rate)
 )
 
 # Command table columns: 0-3 demonstration A (x, x', x'', f) or the position (0) and
@@ -152,6 +155,8 @@ def controller_tick(
     w_for = r.w_for
     if r.mode == 4:  # FORCE_HANDOVER: weights and commands per tick from contact and intent
         w_pos, w_for, x_cmd, f_cmd = handover_step(r, table[k, 8], x_cmd, f_cmd, x_fb, f_fb)
+    # command rate limits (hil.safety.rate): no command steps faster than the safety allows
+    x_cmd, f_cmd = limit_command_rates(c, x_meas_rad, x_cmd, f_cmd)
     e_pos = x_cmd - x_fb
     if k == 0:
         err[0].u_prev = e_pos
@@ -194,6 +199,9 @@ class Controller:
     ``force_cmd_nm`` (FORCE), ``demo_a`` (MRS), ``demo_a`` and ``demo_b`` (ADAPTIVE),
     ``position_cmd_rad``, ``force_cmd_nm`` and ``grasp_intent`` (FORCE_HANDOVER,
     e.g. from hil.control.commands.force_cycle_commands).
+    ``limits`` gives the command rate limits (default: :class:`LimitsConfig`'s, the same
+    as ``configs/safety.toml``'s); the bench runtime writes the run's own with
+    :func:`hil.safety.rate.set_command_rate_limits`.
     """
 
     def __init__(
@@ -206,11 +214,11 @@ class Controller:
         force_cmd_nm: np.ndarray | None = None,
         demo_a: Demonstration | None = None,
         demo_b: Demonstration | None = None,
-        limits: LimitsConfig | None = None,
         grasp_intent: np.ndarray | None = None,
+        limits: LimitsConfig | None = None,
     ):
-        """``limits``: the safety range the robust alpha keeps a blended position in
-        (default: the defaults of configs/safety.toml's [limits])."""
+        """``limits``: the safety range the robust alpha keeps a blended position in, and
+        the command rate limits (default: the defaults of configs/safety.toml's [limits])."""
         gains.check_rate(rate_hz)
         mode = ControlMode(mode)
         self.gains = gains
@@ -231,6 +239,9 @@ class Controller:
         c["k_for"] = gains.force.k_for
         c["period_s"] = period_s
         init_handover(c, gains.handover, period_s)
+        lim = limits if limits is not None else LimitsConfig()
+        # command rate limits: configs/safety.toml's defaults unless the run's are given
+        set_command_rate_limits(self.ctrl, lim)
         self.vel = make_pseudodiff(g, period_s)
         self.acc = make_pseudodiff(g, period_s)
         self.err = make_pseudodiff(g, period_s)
@@ -252,7 +263,6 @@ class Controller:
         )
         self.estimator = EstimatorBuffers(g, gains.estimator.window_s, period_s, gains.estimator.min_relative_pivot)
         ad = gains.adaptation
-        lim = limits if limits is not None else LimitsConfig()
         self.alpha = make_alpha(
             ad.den_min, ad.alpha_min, ad.alpha_max, method=ad.method, period_s=period_s,
             den_rel_min=ad.den_rel_min, force_floor_nm=ad.force_floor_nm, window_s=ad.window_s,

@@ -24,8 +24,10 @@ from typing import Annotated
 
 from pydantic import Field
 
-from hil.config import StrictModel, load
+from hil.argtypes import finite_float, int_range
+from hil.config import StrictModel, load, validate
 from hil.control.config import DEFAULT_GAINS_PATH
+from hil.errors import ConfigError, UsageError
 from hil.jobs.jobs import SIM_LINK, BenchSpec
 from hil.jobs.simbench import ZeroSettings
 from hil.sim.plant import DEFAULT_MOTOR_PATH
@@ -88,31 +90,49 @@ def add_bench_args(p: argparse.ArgumentParser, *, rate: bool = True,
                    help="safety limits (default: configs/safety.toml)")
     g.add_argument("--scheduler", type=Path, metavar="FILE",
                    help="loop and real-time settings of link runs (default: configs/scheduler.toml)")
-    g.add_argument("--watchdog-ms", type=float, metavar="MS",
+    g.add_argument("--watchdog-ms", type=finite_float(0, 1000), metavar="MS",
                    help="set the amplifier's command watchdog (links only; default: the "
                         "amplifier's own, max(3 periods, 5 ms) for the simulated one)")
-    g.add_argument("--seed", type=int, help="noise seed of the simulated plant")
-    g.add_argument("--gap-rad", type=float, metavar="RAD",
+    g.add_argument("--seed", type=int_range(0, 2**32 - 1), help="noise seed of the simulated plant")
+    # parse-time bounds = the job file's (JobSection.gap_rad, ZeroSection.force_threshold_nm);
+    # _bounded() checks the value against those models again, so the two cannot drift apart
+    g.add_argument("--gap-rad", type=finite_float(0, 3.0), metavar="RAD",
                    help="simulated bench: free travel before contact (overrides motor.toml)")
     g.add_argument("--pace", action="store_true",
                    help="simulated bench: run at wall-clock speed instead of as fast as possible")
     if rate:
-        g.add_argument("--rate-hz", type=float, help="loop rate (default: the link file's "
-                       "rate_hz; 2000 on the in-process simulated bench)")
+        g.add_argument("--rate-hz", type=finite_float(100, 20_000), help="loop rate (default: "
+                       "the link file's rate_hz; 2000 on the in-process simulated bench)")
     if duration:
-        g.add_argument("--duration-s", type=float, help="length of the command (default 10)")
+        g.add_argument("--duration-s", type=finite_float(0, 3600, lo_open=True),
+                       help="length of the command (default 10)")
     z = p.add_argument_group("contact zeroing")
     if zero_flag:
         z.add_argument("--zero", action="store_true", default=None,
                        help="zero at contact first (also: [zero] enabled = true in --config)")
         z.add_argument("--zero-from", type=Path, metavar="FILE",
                        help="x = 0 at the contact point `hil zero --save FILE` kept")
-    z.add_argument("--zero-force-nm", type=float, metavar="NM",
+    z.add_argument("--zero-force-nm", type=finite_float(0, 1.0, lo_open=True), metavar="NM",
                    help="contact when the RFOB force exceeds this (default 0.02)")
-    z.add_argument("--zero-speed-rad-s", type=float, metavar="RAD_S",
+    z.add_argument("--zero-speed-rad-s", type=finite_float(0, 5, lo_open=True), metavar="RAD_S",
                    help="closing speed while searching (default 0.2)")
-    z.add_argument("--zero-max-travel-rad", type=float, metavar="RAD",
+    z.add_argument("--zero-max-travel-rad", type=finite_float(0, 3, lo_open=True), metavar="RAD",
                    help="give up after this much travel (default 1.2)")
+
+
+def _bounded(model: type[StrictModel], key: str, value: float | None, flag: str
+             ) -> float | None:
+    """A command-line value checked against the job file's own bound for ``key`` (one
+    range for both: ``--zero-force-nm 30`` is refused as ``[zero] force_threshold_nm =
+    30`` is)."""
+    if value is None:
+        return None
+    try:
+        validate(model, {key: value}, flag)
+    except ConfigError as exc:
+        # "FLAG: key 'KEY': must be ..." -> "FLAG: must be ..."
+        raise UsageError(f"{flag}: {str(exc).split(': ', 2)[-1]}") from None
+    return value
 
 
 def job_file(args: argparse.Namespace) -> JobFile:
@@ -160,7 +180,8 @@ def bench_spec(args: argparse.Namespace, jf: JobFile) -> BenchSpec:
         watchdog_ms=args.watchdog_ms,
         seed=args.seed if args.seed is not None else j.seed,
         pace=bool(args.pace),
-        gap_rad=args.gap_rad if args.gap_rad is not None else j.gap_rad,
+        gap_rad=_bounded(JobSection, "gap_rad", args.gap_rad, "--gap-rad")
+        if args.gap_rad is not None else j.gap_rad,
         link_flags=_link_flags(args, link),
         zero_from=getattr(args, "zero_from", None),
     )
@@ -170,6 +191,11 @@ def zero_settings(args: argparse.Namespace, jf: JobFile, *, always: bool = False
                   ) -> ZeroSettings | None:
     z = jf.zero
     enabled = always or (args.zero if getattr(args, "zero", None) is not None else z.enabled)
+    for key, flag in (("force_threshold_nm", "--zero-force-nm"),
+                      ("speed_rad_s", "--zero-speed-rad-s"),
+                      ("max_travel_rad", "--zero-max-travel-rad")):
+        # checked even when zeroing is off: a bad value is never silently ignored
+        _bounded(ZeroSection, key, getattr(args, flag[2:].replace("-", "_")), flag)
     if not enabled:
         return None
     return ZeroSettings(
