@@ -9,16 +9,58 @@ Models forbid unknown keys so a misspelled key is an error, not a silent default
 
 from __future__ import annotations
 
+import os
 import tomllib
+from importlib import resources
 from pathlib import Path
-from typing import Any, TypeVar
+from typing import Annotated, Any, TypeVar
 
 import annotated_types
-from pydantic import BaseModel, ConfigDict, ValidationError
+from pydantic import BaseModel, ConfigDict, Field, ValidationError
 
 from hil.errors import ConfigError
 
-CONFIG_DIR = Path(__file__).resolve().parent.parent / "configs"
+# The packaged defaults (package data: hil/configs is the layout's configs/ folder), a real
+# directory in a wheel, an editable install and a checkout alike.
+CONFIG_DIR = Path(str(resources.files("hil").joinpath("configs")))
+APP_NAME = "hil-gripper"
+
+
+def config_roots() -> list[tuple[str, Path]]:
+    """Where link, job, safety and scheduler files are looked for, first match wins:
+    the current directory, ``$HIL_CONFIG_DIR``, the user's config directory
+    (platformdirs), the packaged defaults. Each root has the packaged layout
+    (``safety.toml``, ``links/NAME.toml``, ``jobs/NAME.toml``)."""
+    import platformdirs
+
+    roots = [("current directory", Path.cwd())]
+    env = os.environ.get("HIL_CONFIG_DIR")
+    if env:
+        roots.append(("$HIL_CONFIG_DIR", Path(env)))
+    roots.append(("user config dir", Path(platformdirs.user_config_dir(APP_NAME))))
+    roots.append(("packaged defaults", CONFIG_DIR))
+    return roots
+
+
+def find_config(relpath: str) -> tuple[Path, str]:
+    """(path, which root) of the first ``relpath`` along :func:`config_roots`; the packaged
+    path (which may not exist) if none has it."""
+    for label, root in config_roots():
+        p = root / relpath
+        if p.is_file():
+            return p, label
+    return CONFIG_DIR / relpath, "packaged defaults"
+
+
+def config_names(subdir: str) -> dict[str, tuple[Path, str]]:
+    """Every ``subdir/NAME.toml`` found along the search path: NAME -> (path, root)."""
+    found: dict[str, tuple[Path, str]] = {}
+    for label, root in config_roots():
+        d = root / subdir
+        if d.is_dir():
+            for f in sorted(d.glob("*.toml")):
+                found.setdefault(f.stem, (f, label))
+    return found
 
 M = TypeVar("M", bound=BaseModel)
 
@@ -133,3 +175,23 @@ def load(model: type[M], path: str | Path, section: str | None = None) -> M:
             raise ConfigError(f"{path}: missing section [{section}]")
         data = data[section]
     return validate(model, data, path)
+
+
+class LinkTimeouts(StrictModel):
+    """Timeouts a link file (``[timeouts]``) or a profile may override; None: not named.
+
+    Shared by the link file (hil.drivers.link_config) and the safety file
+    (hil.safety.config: the strict defaults and ``[link.simulated]``); the link file's
+    section wins over both (hil.runtime.config.link_timeouts).
+    """
+
+    # host: no fresh telemetry for this many periods stops the run (driver and supervisor)
+    telemetry_timeout_periods: Annotated[float, Field(ge=1, le=10_000)] | None = None
+    # host: wait this many periods for a command's telemetry before counting it missing
+    exchange_timeout_periods: Annotated[float, Field(gt=0, le=1000)] | None = None
+    # host: the echoed command sequence not advancing for this many periods
+    stale_sequence_periods: Annotated[float, Field(ge=1, le=10_000)] | None = None
+    # amplifier: command watchdog written at connect [ms]; 0 = the amplifier's own
+    amplifier_watchdog_ms: Annotated[float, Field(ge=0, le=1000)] | None = None
+    # host loop: late for this long in a row stops the run (scheduler.max_consecutive_late_s)
+    max_consecutive_late_s: Annotated[float, Field(gt=0, le=60)] | None = None

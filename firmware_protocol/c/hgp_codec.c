@@ -164,12 +164,18 @@ int hgp_encode_param_write(const hgp_param_write_t *in, uint8_t *p)
     case 2: if (in->value < 0 || in->value > 6553500) return HGP_ERR_VALUE; break;
     case 5: if (in->value < 0 || in->value > 1000) return HGP_ERR_VALUE; break;
     case 6: if (in->value < 0 || in->value > 10000) return HGP_ERR_VALUE; break;
+    case 7: if (in->value < 50 || in->value > 10000) return HGP_ERR_VALUE; break;
     case 16: if (in->value < 0 || in->value > 65535) return HGP_ERR_VALUE; break;
     case 17: if (in->value < 0 || in->value > 65535) return HGP_ERR_VALUE; break;
     case 18: if (in->value < 0 || in->value > 2147483647) return HGP_ERR_VALUE; break;
     case 19: if (in->value < 0 || in->value > 65535) return HGP_ERR_VALUE; break;
     case 20: if (in->value < 0 || in->value > 65535) return HGP_ERR_VALUE; break;
     case 21: if (in->value < 1 || in->value > 2147483647) return HGP_ERR_VALUE; break;
+    case 32: if (in->value < 0 || in->value > 255) return HGP_ERR_VALUE; break;
+    case 33: if (in->value < 0 || in->value > 2147483647) return HGP_ERR_VALUE; break;
+    case 34: if (in->value < 0 || in->value > 1) return HGP_ERR_VALUE; break;
+    case 35: if (in->value < 0 || in->value > 3000000) return HGP_ERR_VALUE; break;
+    case 36: if (in->value < 0 || in->value > 1000000) return HGP_ERR_VALUE; break;
     default: break;
     }
     hgp_put8(p + 0, (uint64_t)(((uint64_t)(uint8_t)in->param_id & 0xFFu)));
@@ -195,12 +201,18 @@ int hgp_encode_param_response(const hgp_param_response_t *in, uint8_t *p)
     case 2: if (in->value < 0 || in->value > 6553500) return HGP_ERR_VALUE; break;
     case 5: if (in->value < 0 || in->value > 1000) return HGP_ERR_VALUE; break;
     case 6: if (in->value < 0 || in->value > 10000) return HGP_ERR_VALUE; break;
+    case 7: if (in->value < 50 || in->value > 10000) return HGP_ERR_VALUE; break;
     case 16: if (in->value < 0 || in->value > 65535) return HGP_ERR_VALUE; break;
     case 17: if (in->value < 0 || in->value > 65535) return HGP_ERR_VALUE; break;
     case 18: if (in->value < 0 || in->value > 2147483647) return HGP_ERR_VALUE; break;
     case 19: if (in->value < 0 || in->value > 65535) return HGP_ERR_VALUE; break;
     case 20: if (in->value < 0 || in->value > 65535) return HGP_ERR_VALUE; break;
     case 21: if (in->value < 1 || in->value > 2147483647) return HGP_ERR_VALUE; break;
+    case 32: if (in->value < 0 || in->value > 255) return HGP_ERR_VALUE; break;
+    case 33: if (in->value < 0 || in->value > 2147483647) return HGP_ERR_VALUE; break;
+    case 34: if (in->value < 0 || in->value > 1) return HGP_ERR_VALUE; break;
+    case 35: if (in->value < 0 || in->value > 3000000) return HGP_ERR_VALUE; break;
+    case 36: if (in->value < 0 || in->value > 1000000) return HGP_ERR_VALUE; break;
     default: break;
     }
     hgp_put8(p + 0, (uint64_t)(((uint64_t)(uint8_t)in->param_id & 0xFFu)));
@@ -540,12 +552,18 @@ const hgp_param_spec_t hgp_params[HGP_N_PARAMS] = {
     {4, 0, (-2147483647 - 1), 2147483647, 20250, "position_limit_max_counts"},
     {5, 0, 0, 1000, 1, "telemetry_divider"},
     {6, 0, 0, 10000, 100, "heartbeat_period_ms"},
+    {7, 0, 50, 10000, 1000, "control_period_us"},
     {16, 1, 0, 65535, 19796, "vendor_id"},
     {17, 1, 0, 65535, 16408, "product_id"},
     {18, 1, 0, 2147483647, 1, "serial_number"},
     {19, 1, 0, 65535, 256, "firmware_version"},
     {20, 1, 0, 65535, 256, "protocol_version"},
     {21, 1, 1, 2147483647, 6750, "encoder_counts_per_rev"},
+    {32, 0, 0, 255, 0, "sim_sample_index"},
+    {33, 1, 0, 2147483647, 0, "sim_samples_crc32"},
+    {34, 0, 0, 1, 0, "sim_reset"},
+    {35, 0, 0, 3000000, 0, "sim_contact_gap_rad"},
+    {36, 0, 0, 1000000, 0, "sim_mute_after_commands"},
 };
 
 const hgp_param_spec_t *hgp_param_spec(unsigned id)

@@ -88,12 +88,18 @@ extern "C" {
 #define HGP_PARAM_POSITION_LIMIT_MAX_COUNTS 4
 #define HGP_PARAM_TELEMETRY_DIVIDER 5
 #define HGP_PARAM_HEARTBEAT_PERIOD_MS 6
+#define HGP_PARAM_CONTROL_PERIOD_US 7
 #define HGP_PARAM_VENDOR_ID 16
 #define HGP_PARAM_PRODUCT_ID 17
 #define HGP_PARAM_SERIAL_NUMBER 18
 #define HGP_PARAM_FIRMWARE_VERSION 19
 #define HGP_PARAM_PROTOCOL_VERSION 20
 #define HGP_PARAM_ENCODER_COUNTS_PER_REV 21
+#define HGP_PARAM_SIM_SAMPLE_INDEX 32
+#define HGP_PARAM_SIM_SAMPLES_CRC32 33
+#define HGP_PARAM_SIM_RESET 34
+#define HGP_PARAM_SIM_CONTACT_GAP_RAD 35
+#define HGP_PARAM_SIM_MUTE_AFTER_COMMANDS 36
 
 /* ParamResult */
 #define HGP_RESULT_OK 0
@@ -236,7 +242,7 @@ typedef struct hgp_param_spec {
     int32_t lo, hi, dflt;
     const char *name;
 } hgp_param_spec_t;
-#define HGP_N_PARAMS 12
+#define HGP_N_PARAMS 18
 extern const hgp_param_spec_t hgp_params[HGP_N_PARAMS];
 const hgp_param_spec_t *hgp_param_spec(unsigned id);  /* NULL if unknown */
 

@@ -17,9 +17,11 @@ Hot path: :meth:`exchange` = :meth:`send_command` + :meth:`poll_telemetry` until
 the telemetry echoing that command arrives. It updates one :class:`Telemetry`
 object in place (copy it to keep it). A telemetry answering an older command is
 counted ``late``; a command never answered within ``exchange_timeout_s`` is counted
-``missing`` (default 1 period; the last telemetry is returned with ``fresh = False``);
-no telemetry at all for ``telemetry_timeout_s`` (default 3 periods) raises
-:class:`~hil.errors.LinkTimeoutError` after sending DISABLE.
+``missing`` (default 0.8 period, so the wait ends inside its own tick; the last telemetry
+is returned with ``fresh = False``); ``telemetry_timeout_s / period`` (default 3) commands
+in a row unanswered raise :class:`~hil.errors.LinkTimeoutError` after sending DISABLE, at
+the end of the third wait: at most 2.8 periods (plus the receive overshoot) after the first missing telemetry was due,
+whatever heartbeats arrive meanwhile.
 """
 
 from __future__ import annotations
@@ -76,6 +78,10 @@ log = logging.getLogger(__name__)
 COUNTS_PER_REV = 6750
 GEAR_RATIO = 3.0
 TELEMETRY_TIMEOUT_PERIODS = 3.0
+# Wait for a command's telemetry this fraction of a period: the wait (and the tick) ends
+# before the next deadline, so the third missing reply is known within 3 periods of the
+# first one's due time (hil-gripper issue 11).
+EXCHANGE_TIMEOUT_PERIODS = 0.8
 HEARTBEAT_TIMEOUT_PERIODS = 3.0
 
 _ENABLED = int(StatusBits.ENABLED)
@@ -157,7 +163,7 @@ class AmplifierDriver:
 
     ``rate_hz`` is the command rate the caller will keep; it sets the defaults of
     ``telemetry_timeout_s`` (3 periods: the link is lost) and ``exchange_timeout_s``
-    (1 period: this command's telemetry is missing).
+    (0.8 period: this command's telemetry is missing).
     """
 
     def __init__(
@@ -185,7 +191,8 @@ class AmplifierDriver:
         # one period: a reply later than that misses its tick; a single lost frame then costs
         # one stale tick, while three periods of silence are a lost link
         self.exchange_timeout_s = (
-            exchange_timeout_s if exchange_timeout_s is not None else self.period_s
+            exchange_timeout_s if exchange_timeout_s is not None
+            else EXCHANGE_TIMEOUT_PERIODS * self.period_s
         )
         self.reply_timeout_s = reply_timeout_s
         self.gear_ratio = gear_ratio
@@ -204,6 +211,8 @@ class AmplifierDriver:
         self._raw_time = 0
         self._time_us = 0
         self._last_rx = clock()
+        self._unanswered = 0  # cyclic commands in a row without their telemetry
+        self.lost_at_s = math.nan  # clock() when the link was declared lost
         self._answered_seq = -1
         self._replies: dict[MessageType, tuple] = {}
         # False for the operator's commands (info, params, fault-reset): a FAULT_REPORT is
@@ -227,7 +236,8 @@ class AmplifierDriver:
         transport = open_transport(cfg)
         rate = rate_hz or cfg.rate_hz
         kwargs.setdefault("reply_timeout_s", cfg.reply_timeout_s)
-        kwargs.setdefault("telemetry_timeout_s", cfg.telemetry_timeout_periods / rate)
+        periods = cfg.timeouts.telemetry_timeout_periods or TELEMETRY_TIMEOUT_PERIODS
+        kwargs.setdefault("telemetry_timeout_s", periods / rate)
         try:
             return cls(transport, rate_hz=rate, **kwargs)  # type: ignore[arg-type]
         except BaseException:
@@ -250,6 +260,8 @@ class AmplifierDriver:
         # DISABLED is never applied; TELEMETRY_REQUEST makes the device answer it
         self._request_telemetry(seq=0)
         self._seq = self.telemetry.seq_echo
+        # one rate: the device's period is ours, or the run is refused before any ENABLE
+        self.agree_period()
         return ident
 
     def identify(self, tries: int = 3) -> DeviceIdentity:
@@ -419,7 +431,13 @@ class AmplifierDriver:
                 break
         self.stats.missing += 1
         tel.fresh = False
-        if clock() - self._last_rx > self.telemetry_timeout_s:
+        self._unanswered += 1
+        # counted in commands, or (with exchange waits longer than a period) in time since
+        # the next telemetry after the last one was due; never since the last frame of any
+        # kind: a heartbeat is not telemetry
+        if (self._unanswered * self.period_s >= self.telemetry_timeout_s - 1e-9
+                or clock() - (tel.rx_time_s or self._last_rx) - self.period_s
+                > self.telemetry_timeout_s):
             self._lost_link("telemetry")
         return tel
 
@@ -464,6 +482,7 @@ class AmplifierDriver:
             if self._answered_seq == seq:
                 self.stats.duplicates += 1
             self._answered_seq = seq
+            self._unanswered = 0
             tel.fresh = True
         else:
             tel.fresh = False
@@ -544,12 +563,16 @@ class AmplifierDriver:
                 return None
 
     def _lost_link(self, what: str) -> None:
-        silent_s = self.clock() - self._last_rx
+        self.lost_at_s = self.clock()  # when the loss was known (DISABLE goes out next)
+        last = self.telemetry.rx_time_s if what == "telemetry" and self.telemetry.rx_time_s \
+            else self._last_rx
+        silent_s = self.clock() - last
         log.warning("%s: no %s for %.1f ms; sending DISABLE", self._where(), what, silent_s * 1e3)
         self._send_disable_best_effort()
         limit = self.telemetry_timeout_s
+        unanswered = f", {self._unanswered} commands unanswered" if what == "telemetry" else ""
         raise LinkTimeoutError(
-            f"{self._where()}: no {what} for {silent_s * 1e3:.1f} ms (limit "
+            f"{self._where()}: no {what} for {silent_s * 1e3:.1f} ms{unanswered} (limit "
             f"{limit * 1e3:.1f} ms = {limit / self.period_s:g} periods); DISABLE sent"
         )
 
@@ -568,7 +591,57 @@ class AmplifierDriver:
             raise UsageError(f"cannot write parameter {_pname(pid)}: {exc}") from None
         return self._param(MessageType.PARAM_WRITE, int(pid), payload)
 
+    def try_param(self, pid: ParamId | int, value: float | None = None
+                  ) -> tuple[ParamResult, float]:
+        """Read (``value`` None) or write one parameter; (result, value held), no raise on a
+        refusal: UNKNOWN_PARAM is how a device says it has no such parameter."""
+        if value is None:
+            kind, payload = MessageType.PARAM_READ, messages.encode(
+                MessageType.PARAM_READ, param_id=int(pid))
+        else:
+            kind = MessageType.PARAM_WRITE
+            try:
+                payload = messages.encode(kind, param_id=int(pid), value=value)
+            except EncodeError as exc:
+                raise UsageError(f"cannot write parameter {_pname(pid)}: {exc}") from None
+        result, held = self._param_reply(kind, int(pid), payload)
+        return ParamResult(result), held
+
+    def agree_period(self) -> None:
+        """Make sure the amplifier expects commands at our rate (CONTROL_PERIOD_US).
+
+        Asks it to follow when it differs (the simulated amplifier does, while DISABLED);
+        refuses with both rates and the fix when it cannot. A device without the parameter
+        (an older firmware) is taken at its word.
+        """
+        ours_us = round(self.period_s * 1e6)
+        result, theirs = self.try_param(ParamId.CONTROL_PERIOD_US)
+        if result == ParamResult.UNKNOWN_PARAM:
+            log.info("%s has no CONTROL_PERIOD_US: its rate cannot be checked", self._where())
+            return
+        if round(theirs) == ours_us:
+            return
+        result, theirs = self.try_param(ParamId.CONTROL_PERIOD_US, ours_us)
+        if result == ParamResult.OK and round(theirs) == ours_us:
+            return
+        amp_hz = 1e6 / theirs
+        raise IncompatibleDeviceError(
+            f"{self._where()} runs at {amp_hz:g} Hz (control period {theirs:g} us), the host "
+            f"at {1.0 / self.period_s:g} Hz and the amplifier cannot follow: pass --rate-hz "
+            f"{amp_hz:g} (or set rate_hz = {amp_hz:g} in the link file)")
+
     def _param(self, kind: MessageType, pid: int, payload: bytes) -> float:
+        result, value = self._param_reply(kind, pid, payload)
+        if result != ParamResult.OK:
+            name = ParamResult(result).name if result in ParamResult._value2member_map_ \
+                else str(result)
+            raise DriverError(
+                f"{self._where()}: {kind.name} {_pname(pid)} refused: "
+                f"{name.lower().replace('_', ' ')}"
+            )
+        return value
+
+    def _param_reply(self, kind: MessageType, pid: int, payload: bytes) -> tuple[int, float]:
         for _ in range(3):
             self.transport.send(kind, payload)
             deadline = self.clock() + self.reply_timeout_s
@@ -579,14 +652,7 @@ class AmplifierDriver:
                 rid, result, value = reply
                 if rid != pid:
                     continue  # the answer to an earlier, retried request
-                if result != ParamResult.OK:
-                    name = ParamResult(result).name if result in ParamResult._value2member_map_ \
-                        else str(result)
-                    raise DriverError(
-                        f"{self._where()}: {kind.name} {_pname(pid)} refused: "
-                        f"{name.lower().replace('_', ' ')}"
-                    )
-                return value
+                return result, value
         self._no_answer(f"no PARAM_RESPONSE to {kind.name} {_pname(pid)}")
         raise AssertionError("unreachable")
 

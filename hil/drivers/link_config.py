@@ -27,9 +27,9 @@ import argparse
 from pathlib import Path
 from typing import Annotated, Literal
 
-from pydantic import Field
+from pydantic import Field, model_validator
 
-from hil.config import CONFIG_DIR, StrictModel, read_toml, validate
+from hil.config import CONFIG_DIR, LinkTimeouts, StrictModel, config_names, read_toml, validate
 from hil.errors import ConfigError
 
 LINKS_DIR = CONFIG_DIR / "links"
@@ -64,8 +64,8 @@ class LinkConfig(StrictModel):
     kind: Literal["can", "serial"]
     node_id: Annotated[int, Field(ge=1, le=31)] = 1
     rate_hz: Annotated[float, Field(gt=0, le=20_000)] = 1000.0
-    # Host gives up on the link after this many command periods without telemetry.
-    telemetry_timeout_periods: Annotated[float, Field(ge=1, le=10_000)] = 3.0
+    # overrides of configs/safety.toml [link] (and its simulated profile) for this link
+    timeouts: LinkTimeouts = Field(default_factory=LinkTimeouts)
     # Wait for replies to non-cyclic requests (identity, state, parameters).
     reply_timeout_s: Annotated[float, Field(gt=0, le=30)] = 0.5
     # Poll for a reply this long before sleeping in the OS (0: sleep at once). A few
@@ -74,20 +74,33 @@ class LinkConfig(StrictModel):
     can: CanLinkConfig | None = None
     serial: SerialLinkConfig | None = None
 
+    @model_validator(mode="before")
+    @classmethod
+    def _old_timeout_key(cls, data):
+        """A link file of the first release names telemetry_timeout_periods at the top
+        level: it is the [timeouts] key of the same name."""
+        if isinstance(data, dict) and "telemetry_timeout_periods" in data:
+            data = dict(data)
+            t = dict(data.get("timeouts") or {})
+            t.setdefault("telemetry_timeout_periods", data.pop("telemetry_timeout_periods"))
+            data["timeouts"] = t
+        return data
+
     @property
     def period_s(self) -> float:
         return 1.0 / self.rate_hz
 
 
 def resolve_link_path(name_or_path: str | Path) -> Path:
-    """``"virtual"`` -> ``configs/links/virtual.toml``; a path is returned as is."""
+    """``"virtual"`` -> ``links/virtual.toml`` of the first config root that has it (./,
+    $HIL_CONFIG_DIR, the user config dir, the packaged defaults); a path is returned as is."""
     p = Path(name_or_path)
     if p.suffix == ".toml" or p.exists():
         return p
-    candidate = LINKS_DIR / f"{name_or_path}.toml"
-    if candidate.exists():
-        return candidate
-    known = ", ".join(sorted(f.stem for f in LINKS_DIR.glob("*.toml")))
+    found = config_names("links")
+    if str(name_or_path) in found:
+        return found[str(name_or_path)][0]
+    known = ", ".join(sorted(found))
     raise ConfigError(f"no link config named '{name_or_path}' (known: {known}; or give a path)")
 
 

@@ -12,7 +12,7 @@ from __future__ import annotations
 import hashlib
 import math
 import warnings
-from dataclasses import asdict, dataclass, field
+from dataclasses import asdict, dataclass, field, replace
 from pathlib import Path
 
 import numpy as np
@@ -62,8 +62,12 @@ class BenchSpec:
     pace: bool = False
     gap_rad: float | None = None
     bus_log: Path | None = None
+    force: bool = False             # overwrite outputs (the run file and the bus log)
     channel: str | None = None      # overrides the link's CAN channel / serial URL
     watchdog_ms: float | None = None  # sets the amplifier's command watchdog (links only)
+    zero_from: Path | None = None   # x = 0 from a file `hil zero --save` wrote
+    # --interface, --bitrate, --can-option, ... (hil.drivers.link_config.link_from_args)
+    link_flags: dict = field(default_factory=dict)
     live: LiveConfig | None = None  # a Foxglove WebSocket live view, from the file's writer
     clear_faults: bool = False  # FAULT_RESET a latched amplifier fault first (links only)
 
@@ -255,6 +259,21 @@ def _summary(log: np.ndarray, writer: JobWriter, quantity: str) -> dict:
     return rmse_summary(full, quantity) if len(full) else {}
 
 
+def _zero(bench, spec: BenchSpec, settings: ZeroSettings | None, gains) -> ZeroResult | None:
+    """Zero now (``--zero``), take x = 0 from a zero file (``--zero-from``), or neither."""
+    if settings is not None and spec.zero_from is not None:
+        raise UsageError("--zero and --zero-from: zero now, or use the kept offset, not both")
+    if settings is not None:
+        return bench.zero(settings, gains, load_safety_config(spec.safety_path))
+    if spec.zero_from is not None:
+        from hil.jobs.zerofile import read_zero_file
+
+        res, _ = read_zero_file(spec.zero_from)
+        bench.offset_rad = res.offset_rad
+        return res
+    return None
+
+
 def zero(spec: BenchSpec, settings: ZeroSettings, *, rate_hz: float = 2000.0) -> ZeroResult:
     """Run the contact-zeroing routine alone (prints nothing; the tool reports)."""
     bench, _ = _open_bench(spec, rate_hz)
@@ -307,6 +326,7 @@ def capture(out: str | Path, *, mode: str, spec: BenchSpec, rate_hz: float = 200
     or (``cycle``) the grasp-cycle version that lets go (hil.control.commands)."""
     if mode not in ("position", "force"):
         raise UsageError(f"capture mode must be position or force, got {mode!r}")
+    spec = replace(spec, force=force or spec.force)  # --force covers the bus log too
     if not duration_s > 0:
         raise UsageError(f"--duration-s must be > 0, got {duration_s:g}")
     gains = _gains(spec)
@@ -323,8 +343,7 @@ def capture(out: str | Path, *, mode: str, spec: BenchSpec, rate_hz: float = 200
     limit = _force_limit_nm(spec)
     bench, config = _open_bench(spec, rate_hz, cycle)
     try:
-        z = (bench.zero(zero_settings, gains, load_safety_config(spec.safety_path))
-             if zero_settings is not None else None)
+        z = _zero(bench, spec, zero_settings, gains)
         meta = _metadata(spec, gains, rate_hz, mode, bench, config, {
             "command": command,
             "duration_s": float(duration_s),
@@ -364,6 +383,7 @@ def replay(out: str | Path, demo_paths: list[str | Path], *, spec: BenchSpec,
            zero_settings: ZeroSettings | None = None, force: bool = False,
            progress: bool | None = None, method: str | None = None) -> JobOutcome:
     """MRS with one demonstration, or the adaptive blend of two, on ``spec.sample``."""
+    spec = replace(spec, force=force or spec.force)  # --force covers the bus log too
     recs, demos = load_demonstrations(demo_paths)
     method = method or ("adaptive" if len(demos) == 2 else "mrs")
     if method not in ("mrs", "adaptive"):
@@ -413,8 +433,7 @@ def replay(out: str | Path, demo_paths: list[str | Path], *, spec: BenchSpec,
                          "cycle starts open short of it")
     bench, config = _open_bench(spec, rate_hz, cycle)
     try:
-        z = (bench.zero(zero_settings, gains, load_safety_config(spec.safety_path))
-             if zero_settings is not None else None)
+        z = _zero(bench, spec, zero_settings, gains)
         meta = _metadata(spec, gains, rate_hz, method, bench, config, {
             "cycle": None if cycle is None else _cycle_meta(cycle),
             "demo_mode": demos[0].mode,

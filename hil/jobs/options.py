@@ -36,7 +36,8 @@ from hil.sim.samples import DEFAULT_SAMPLES_PATH
 
 class JobSection(StrictModel):
     link: str = SIM_LINK
-    rate_hz: Annotated[float, Field(ge=100, le=20_000)] = 2000.0
+    # default: the link file's rate_hz over a link, 2000 Hz on the in-process bench
+    rate_hz: Annotated[float, Field(ge=100, le=20_000)] | None = None
     duration_s: Annotated[float, Field(gt=0, le=3600)] = 10.0
     sample: str | None = None
     seed: Annotated[int, Field(ge=0)] = 0
@@ -69,6 +70,14 @@ def add_bench_args(p: argparse.ArgumentParser, *, rate: bool = True,
     g.add_argument("--channel", metavar="CHANNEL",
                    help="override the link's CAN channel or serial URL (e.g. the pty path "
                         "'hil sim-amp' printed)")
+    g.add_argument("--interface", help="override the link's python-can interface")
+    g.add_argument("--bitrate", type=int, help="override the link's CAN bitrate [bit/s]")
+    g.add_argument("--fd", action="store_true", default=None, help="CAN FD")
+    g.add_argument("--data-bitrate", type=int, help="CAN FD data bitrate [bit/s]")
+    g.add_argument("--can-option", action="append", default=[], metavar="KEY=VALUE",
+                   help="extra python-can interface argument (repeatable), e.g. port=29537")
+    g.add_argument("--baudrate", type=int, help="override a serial link's baud rate")
+    g.add_argument("--node-id", type=int, help="amplifier node id")
     g.add_argument("--sample", metavar="NAME",
                    help="simulated sample (configs/samples/table2.toml), or the real object's label")
     g.add_argument("--samples", type=Path, metavar="FILE", default=DEFAULT_SAMPLES_PATH,
@@ -92,7 +101,8 @@ def add_bench_args(p: argparse.ArgumentParser, *, rate: bool = True,
     g.add_argument("--pace", action="store_true",
                    help="simulated bench: run at wall-clock speed instead of as fast as possible")
     if rate:
-        g.add_argument("--rate-hz", type=finite_float(100, 20_000), help="loop rate (default 2000)")
+        g.add_argument("--rate-hz", type=finite_float(100, 20_000), help="loop rate (default: "
+                       "the link file's rate_hz; 2000 on the in-process simulated bench)")
     if duration:
         g.add_argument("--duration-s", type=finite_float(0, 3600, lo_open=True),
                        help="length of the command (default 10)")
@@ -100,6 +110,8 @@ def add_bench_args(p: argparse.ArgumentParser, *, rate: bool = True,
     if zero_flag:
         z.add_argument("--zero", action="store_true", default=None,
                        help="zero at contact first (also: [zero] enabled = true in --config)")
+        z.add_argument("--zero-from", type=Path, metavar="FILE",
+                       help="x = 0 at the contact point `hil zero --save FILE` kept")
     z.add_argument("--zero-force-nm", type=finite_float(0, 1.0, lo_open=True), metavar="NM",
                    help="contact when the RFOB force exceeds this (default 0.02)")
     z.add_argument("--zero-speed-rad-s", type=finite_float(0, 5, lo_open=True), metavar="RAD_S",
@@ -124,7 +136,33 @@ def _bounded(model: type[StrictModel], key: str, value: float | None, flag: str
 
 
 def job_file(args: argparse.Namespace) -> JobFile:
-    return load(JobFile, args.config) if args.config else JobFile()
+    """``--config PATH``, or ``--config NAME``: ``jobs/NAME.toml`` along the search path."""
+    if not args.config:
+        return JobFile()
+    path = Path(args.config)
+    if not path.exists() and path.suffix != ".toml":
+        from hil.config import config_names
+
+        found = config_names("jobs")
+        if str(args.config) in found:
+            path = found[str(args.config)][0]
+    return load(JobFile, path)
+
+
+LINK_FLAGS = ("interface", "bitrate", "fd", "data_bitrate", "baudrate", "node_id")
+
+
+def _link_flags(args: argparse.Namespace, link: str) -> dict:
+    flags = {f: getattr(args, f, None) for f in LINK_FLAGS if getattr(args, f, None) is not None}
+    if getattr(args, "can_option", None):
+        flags["can_option"] = list(args.can_option)
+    if flags and link == SIM_LINK:
+        from hil.errors import UsageError
+
+        names = ", ".join("--" + f.replace("_", "-") for f in flags)
+        raise UsageError(f"{names}: these change a link; give a --link too (e.g. --link "
+                         "socketcand), the in-process simulated bench has none")
+    return flags
 
 
 def bench_spec(args: argparse.Namespace, jf: JobFile) -> BenchSpec:
@@ -144,6 +182,8 @@ def bench_spec(args: argparse.Namespace, jf: JobFile) -> BenchSpec:
         pace=bool(args.pace),
         gap_rad=_bounded(JobSection, "gap_rad", args.gap_rad, "--gap-rad")
         if args.gap_rad is not None else j.gap_rad,
+        link_flags=_link_flags(args, link),
+        zero_from=getattr(args, "zero_from", None),
     )
 
 
@@ -169,8 +209,24 @@ def zero_settings(args: argparse.Namespace, jf: JobFile, *, always: bool = False
     ).check()
 
 
+SIM_DIRECT_RATE_HZ = 2000.0
+
+
+def default_rate_hz(link: str | None) -> float:
+    """The loop rate when neither --rate-hz nor the job file names one: the link file's
+    ``rate_hz`` over a link (one rate for every tool on it), 2000 Hz on the in-process bench."""
+    if link is None or link == SIM_LINK:
+        return SIM_DIRECT_RATE_HZ
+    from hil.drivers.link_config import load_link
+
+    return load_link(link).rate_hz
+
+
 def rate_duration(args: argparse.Namespace, jf: JobFile) -> tuple[float, float]:
     rate = getattr(args, "rate_hz", None)
+    if rate is None:
+        rate = jf.job.rate_hz
+    if rate is None:
+        rate = default_rate_hz(getattr(args, "link", None) or jf.job.link)
     dur = getattr(args, "duration_s", None)
-    return (rate if rate is not None else jf.job.rate_hz,
-            dur if dur is not None else jf.job.duration_s)
+    return rate, dur if dur is not None else jf.job.duration_s

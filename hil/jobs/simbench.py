@@ -64,6 +64,7 @@ class ZeroResult:
     force_nm: float
     travel_time_s: float
     ticks: int
+    source: str = ""   # a zero file it was read from (hil.jobs.zerofile); "" = found now
 
 
 def zero_supervisor(safety: SafetyConfig | None, settings: ZeroSettings,

@@ -8,13 +8,14 @@ the dotted key and the allowed range. Every value can be overridden per run with
 
 from __future__ import annotations
 
+from dataclasses import dataclass
 from enum import StrEnum
 from pathlib import Path
 from typing import Annotated, Literal, TypeVar
 
 from pydantic import Field
 
-from hil.config import CONFIG_DIR, StrictModel, read_toml, validate
+from hil.config import CONFIG_DIR, LinkTimeouts, StrictModel, find_config, read_toml, validate
 from hil.safety.config import (  # noqa: F401  (re-exported: the runtime's configs in one place)
     SAFETY_TOML,
     EstimatorWatchConfig,
@@ -78,14 +79,62 @@ class SchedulerConfig(StrictModel):
     realtime: RealtimeConfig = Field(default_factory=RealtimeConfig)
 
 
-def _load_whole(model: type[M], path: str | Path | None, default: Path) -> M:
-    p = Path(path) if path is not None else default
+@dataclass(frozen=True)
+class Timeouts:
+    """The timeouts one run uses, and which profile they came from."""
+
+    telemetry_timeout_periods: float
+    exchange_timeout_periods: float
+    stale_sequence_periods: float
+    amplifier_watchdog_ms: float        # 0: the amplifier's own
+    max_consecutive_late_s: float
+    profile: str                        # "strict", "simulated", plus "+ link file"
+
+    def apply(self, safety: SafetyConfig, sched: SchedulerConfig
+              ) -> tuple[SafetyConfig, SchedulerConfig]:
+        link = safety.link.model_copy(update={
+            "telemetry_timeout_periods": self.telemetry_timeout_periods,
+            "exchange_timeout_periods": self.exchange_timeout_periods,
+            "stale_sequence_periods": self.stale_sequence_periods,
+            "amplifier_watchdog_ms": self.amplifier_watchdog_ms})
+        loop = sched.scheduler.model_copy(
+            update={"max_consecutive_late_s": self.max_consecutive_late_s})
+        return (safety.model_copy(update={"link": link}),
+                sched.model_copy(update={"scheduler": loop}))
+
+
+def link_timeouts(safety: SafetyConfig, sched: SchedulerConfig, link_file: LinkTimeouts | None,
+                  *, simulated: bool) -> Timeouts:
+    """One set of timeouts: safety.toml [link] (strict, for a real amplifier), its
+    [link.simulated] profile when the amplifier is simulated, then the link file's
+    [timeouts]. One knob per quantity; the scheduler's late limit joins them."""
+    vals = {"telemetry_timeout_periods": safety.link.telemetry_timeout_periods,
+            "exchange_timeout_periods": safety.link.exchange_timeout_periods,
+            "stale_sequence_periods": safety.link.stale_sequence_periods,
+            "amplifier_watchdog_ms": safety.link.amplifier_watchdog_ms,
+            "max_consecutive_late_s": sched.scheduler.max_consecutive_late_s}
+    profile = "strict"
+    layers = [safety.link.simulated] if simulated else []
+    if simulated:
+        profile = "simulated"
+    if link_file is not None and any(v is not None for v in link_file.model_dump().values()):
+        layers.append(link_file)
+        profile += " + link file"
+    for layer in layers:
+        for k, v in layer.model_dump().items():
+            if v is not None:
+                vals[k] = v
+    return Timeouts(profile=profile, **vals)
+
+
+def _load_whole(model: type[M], path: str | Path | None, name: str) -> M:
+    p = Path(path) if path is not None else find_config(name)[0]
     return validate(model, read_toml(p), p)
 
 
 def load_scheduler_config(path: str | Path | None = None) -> SchedulerConfig:
-    """Load ``configs/scheduler.toml`` (or ``path``)."""
-    return _load_whole(SchedulerConfig, path, SCHEDULER_TOML)
+    """Load ``path``, or ``scheduler.toml`` from the config search path (hil.config)."""
+    return _load_whole(SchedulerConfig, path, "scheduler.toml")
 
 
 __all__ = [
@@ -97,6 +146,8 @@ __all__ = [
     "LinkWatchConfig",
     "EstimatorWatchConfig",
     "SafetyConfig",
+    "Timeouts",
+    "link_timeouts",
     "load_scheduler_config",
     "load_safety_config",
 ]

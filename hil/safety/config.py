@@ -13,7 +13,7 @@ from typing import Annotated
 
 from pydantic import Field
 
-from hil.config import CONFIG_DIR, StrictModel, read_toml, validate
+from hil.config import CONFIG_DIR, LinkTimeouts, StrictModel, find_config, read_toml, validate
 from hil.errors import ConfigError
 
 SAFETY_TOML = CONFIG_DIR / "safety.toml"
@@ -44,11 +44,22 @@ class LimitsConfig(StrictModel):
         return self
 
 
+def _simulated_profile() -> LinkTimeouts:
+    return LinkTimeouts(telemetry_timeout_periods=1000.0, exchange_timeout_periods=20.0,
+                        stale_sequence_periods=1000.0, amplifier_watchdog_ms=1000.0,
+                        max_consecutive_late_s=60.0)
+
+
 class LinkWatchConfig(StrictModel):
-    """``[link]``: telemetry timeout and stale-sequence detection."""
+    """``[link]``: telemetry timeout, reply wait, stale-sequence detection, the amplifier's
+    watchdog; ``[link.simulated]``: the profile used when the amplifier says it is
+    simulated (hil.runtime.config.link_timeouts)."""
 
     telemetry_timeout_periods: Annotated[float, Field(ge=1, le=10_000)] = 3.0
+    exchange_timeout_periods: Annotated[float, Field(gt=0, le=1000)] = 0.8
     stale_sequence_periods: Annotated[float, Field(ge=1, le=10_000)] = 3.0
+    amplifier_watchdog_ms: Annotated[float, Field(ge=0, le=1000)] = 0.0
+    simulated: LinkTimeouts = Field(default_factory=_simulated_profile)
 
 
 class EstimatorWatchConfig(StrictModel):
@@ -67,8 +78,8 @@ class SafetyConfig(StrictModel):
 
 
 def load_safety_config(path: str | Path | None = None) -> SafetyConfig:
-    """Load ``configs/safety.toml`` (or ``path``)."""
-    p = Path(path) if path is not None else SAFETY_TOML
+    """Load ``path``, or ``safety.toml`` from the config search path (hil.config)."""
+    p = Path(path) if path is not None else find_config("safety.toml")[0]
     cfg = validate(SafetyConfig, read_toml(p), p)
-    cfg.limits.check(path if path is not None else SAFETY_TOML)
+    cfg.limits.check(p)
     return cfg

@@ -63,7 +63,7 @@ from firmware_protocol.fastcodec import (
 from firmware_protocol.params import PARAMS
 from firmware_protocol.state_machine import next_state
 from firmware_protocol.version import PROTOCOL_VERSION_MAJOR, PROTOCOL_VERSION_MINOR
-from hil.sim.amp_config import AmplifierConfig
+from hil.sim.amp_config import AmplifierConfig, default_watchdog_s
 from hil.sim.faults import FaultInjection
 
 COUNTS_PER_REV = 6750
@@ -74,6 +74,11 @@ JOINT_RAD_PER_COUNT = 2.0 * math.pi / (COUNTS_PER_REV * GEAR_RATIO)
 # periods it missed (a real amplifier would have run them), but not more than this
 # much time; beyond it the steps are skipped and counted as an overrun.
 MAX_CATCH_UP_S = 0.5
+# The watchdog removes the torque this much before its timeout runs out, so that the torque
+# is off by the timeout, the time of the check and the fault included (inclusive bound).
+WATCHDOG_LEAD_S = 50e-6
+# SIM_MUTE_AFTER_COMMANDS: how long the device stays silent.
+SIM_MUTE_S = 0.3
 # Encoder-fault detection: count frozen while this much torque is applied ...
 ENCODER_FAULT_TORQUE_NM = 0.01
 # ... for this long (device time).
@@ -84,6 +89,9 @@ _SEQ_HALF = SEQ_MODULUS // 2
 _encode_heartbeat = ENCODERS[MessageType.HEARTBEAT]
 _encode_fault_report = ENCODERS[MessageType.FAULT_REPORT]
 _encode_identity = ENCODERS[MessageType.IDENTITY]
+_PLANT_PARAMS = frozenset(int(p) for p in (ParamId.CONTROL_PERIOD_US, ParamId.SIM_SAMPLE_INDEX,
+                                            ParamId.SIM_RESET, ParamId.SIM_CONTACT_GAP_RAD,
+                                            ParamId.SIM_MUTE_AFTER_COMMANDS))
 
 log = logging.getLogger(__name__)
 
@@ -139,9 +147,14 @@ class SimulatedAmplifier:
         clock: Callable[[], float] = time.perf_counter,
         protocol_major: int = PROTOCOL_VERSION_MAJOR,
         protocol_minor: int = PROTOCOL_VERSION_MINOR,
+        plant_factory: Any = None,
     ) -> None:
         self.cfg = cfg = config or AmplifierConfig()
         self.plant = plant
+        # hil.sim.simplant.PlantFactory: with one, the period and the simulation-only
+        # parameters (sample, reset, contact gap) can be written; without, they are fixed
+        self.plant_factory = plant_factory
+        self._watchdog_follows_period = cfg.watchdog_timeout_s == 0
         self.time_mode = time_mode or cfg.time_mode
         if self.time_mode not in ("lockstep", "realtime"):
             raise ValueError(f"time_mode must be 'lockstep' or 'realtime', got {self.time_mode!r}")
@@ -154,6 +167,18 @@ class SimulatedAmplifier:
         self._max_catch_up = max(1, round(MAX_CATCH_UP_S / self.period_s))
         # the parameter table, in wire units (PARAMS), initialised from the config
         self.params = initial_params(cfg, protocol_major, protocol_minor)
+        self.params[ParamId.CONTROL_PERIOD_US] = self.period_us
+        sim_ids = (ParamId.SIM_SAMPLE_INDEX, ParamId.SIM_SAMPLES_CRC32, ParamId.SIM_RESET,
+                   ParamId.SIM_CONTACT_GAP_RAD, ParamId.SIM_MUTE_AFTER_COMMANDS)
+        if plant_factory is None:
+            for pid in sim_ids:  # a device without them answers UNKNOWN_PARAM, as real firmware
+                self.params.pop(int(pid), None)
+        else:
+            self.params[ParamId.SIM_SAMPLE_INDEX] = plant_factory.index
+            self.params[ParamId.SIM_SAMPLES_CRC32] = plant_factory.crc32
+            self.params[ParamId.SIM_RESET] = 0
+            self.params[ParamId.SIM_CONTACT_GAP_RAD] = plant_factory.gap_rad
+            self.params[ParamId.SIM_MUTE_AFTER_COMMANDS] = 0
         self._apply_params()
         # state
         self.state = DeviceState.DISABLED
@@ -169,6 +194,8 @@ class SimulatedAmplifier:
         self.count = plant.encoder_count  # the encoder changes only when the plant steps
         self._frozen_torque_s = 0.0
         self.muted = False
+        self._mute_until = math.inf  # a SIM_MUTE_AFTER_COMMANDS silence ends here
+        self._mute_countdown = 0
         self._fresh_since_telemetry = 0
         self._not_enabled_reported = False
         self.outbox: deque[Outgoing] = deque()
@@ -183,6 +210,7 @@ class SimulatedAmplifier:
         self.rx_errors = 0
         self.tx_frames = 0
         self.watchdog_trips = 0
+        self.last_watchdog_s = math.nan  # time since the last fresh command at the last trip
         self.realtime_overruns = 0
         self._dispatch: dict[MessageType, Callable[[bytes, float], None]] = {
             MessageType.COMMAND: self._on_command,
@@ -207,9 +235,12 @@ class SimulatedAmplifier:
 
     def handle(self, msg_type: MessageType, payload: bytes, now_s: float | None = None) -> None:
         """Process one frame from the host."""
-        if self.muted:
-            return
         now = self.clock() if now_s is None else now_s
+        if self.muted:
+            if now < self._mute_until:
+                return
+            self.muted = False
+            self._mute_until = math.inf
         if not self._link_up:
             # the host has spoken: from now on heartbeats go out, the first one at once
             self._link_up = True
@@ -230,9 +261,14 @@ class SimulatedAmplifier:
         now = self.clock() if now_s is None else now_s
         self._check_time_faults()
         # a muted amplifier hears and says nothing, but its watchdog and plant still run
-        if self.state == DeviceState.ENABLED and now - self._last_cmd_wall > self.watchdog_s:
+        if self.muted and now >= self._mute_until:
+            self.muted = False
+            self._mute_until = math.inf
+        if (self.state == DeviceState.ENABLED
+                and now - self._last_cmd_wall >= self.watchdog_s - WATCHDOG_LEAD_S):
             self.watchdog_trips += 1
-            self._fault(FaultCode.WATCHDOG_TIMEOUT, round((now - self._last_cmd_wall) * 1e6))
+            self.last_watchdog_s = now - self._last_cmd_wall
+            self._fault(FaultCode.WATCHDOG_TIMEOUT, round(self.last_watchdog_s * 1e6))
         if self.time_mode == "realtime":
             self._run_realtime(now)
         if self._link_up and now >= self._next_heartbeat:
@@ -260,6 +296,12 @@ class SimulatedAmplifier:
                 self.outbox.append((t, p, bad))
                 self.tx_frames += 1
 
+    def watchdog_deadline(self) -> float:
+        """Wall time at which the watchdog trips (inf while not ENABLED)."""
+        if self.state != DeviceState.ENABLED:
+            return math.inf
+        return self._last_cmd_wall + self.watchdog_s - WATCHDOG_LEAD_S
+
     def next_deadline(self, now_s: float) -> float:
         """Latest wall time by which :meth:`poll` must run again."""
         d = self._next_heartbeat if self._link_up else now_s + 0.05
@@ -278,6 +320,7 @@ class SimulatedAmplifier:
         ahead = (seq - self.last_seq) % SEQ_MODULUS
         fresh = 0 < ahead < _SEQ_HALF
         telemetry = bool(flags & CommandFlags.TELEMETRY_REQUEST)
+        mute_after = False
         if not fresh:
             # a stale or repeated command is ignored, the previous torque held
             self.stale_command = True
@@ -298,6 +341,10 @@ class SimulatedAmplifier:
                     self.torque_cmd_nm = torque_nm
                 if self.time_mode == "lockstep":
                     self._step()
+                if self._mute_countdown:
+                    self._mute_countdown -= 1
+                    if not self._mute_countdown:
+                        mute_after = True
             self._fresh_since_telemetry += 1
             div = self.telemetry_divider
             if div and self._fresh_since_telemetry >= div:
@@ -305,6 +352,9 @@ class SimulatedAmplifier:
         if telemetry:
             self._fresh_since_telemetry = 0
             self._send_telemetry()
+        if mute_after:  # this command was heard and answered; the next ones are not
+            self.muted = True
+            self._mute_until = now + SIM_MUTE_S
 
     def _on_state_control(self, payload: bytes, now: float) -> None:
         cmd = StateCommand(messages.decode(MessageType.STATE_CONTROL, payload)["command"])
@@ -366,7 +416,7 @@ class SimulatedAmplifier:
         d = messages.decode(MessageType.PARAM_WRITE, payload)
         pid, value = int(d["param_id"]), d["value"]
         spec = PARAMS.get(pid)  # type: ignore[call-overload]
-        if spec is None:
+        if spec is None or pid not in self.params:
             self._param_reply(pid, ParamResult.UNKNOWN_PARAM, value)
         elif spec.read_only:
             self._param_reply(pid, ParamResult.READ_ONLY, self.params[pid])
@@ -374,10 +424,55 @@ class SimulatedAmplifier:
             self._param_reply(pid, ParamResult.NOT_WHILE_ENABLED, self.params[pid])
         elif not spec.lo <= value <= spec.hi:  # the decoder already range-checks; kept as a net
             self._param_reply(pid, ParamResult.OUT_OF_RANGE, self.params[pid])
+        elif pid in _PLANT_PARAMS:
+            self._write_plant_param(pid, value)
         else:
             self.params[pid] = value
+            if pid == ParamId.WATCHDOG_TIMEOUT_US:
+                self._watchdog_follows_period = False
             self._apply_params()
             self._param_reply(pid, ParamResult.OK, value)
+
+    def _write_plant_param(self, pid: int, value: float) -> None:
+        """Period and simulation-only parameters: each write puts a fresh plant in."""
+        fac = self.plant_factory
+        if fac is None:
+            # a fixed period (what real firmware with one rate would answer)
+            if value == self.params[pid]:
+                self._param_reply(pid, ParamResult.OK, value)
+            else:
+                self._param_reply(pid, ParamResult.READ_ONLY, self.params[pid])
+            return
+        if pid == ParamId.SIM_MUTE_AFTER_COMMANDS:
+            self._mute_countdown = int(value)
+            self.params[pid] = value
+            self._param_reply(pid, ParamResult.OK, value)
+            return
+        if pid == ParamId.SIM_SAMPLE_INDEX:
+            if value >= len(fac.names):
+                self._param_reply(pid, ParamResult.OUT_OF_RANGE, self.params[pid])
+                return
+            fac.index = int(value)
+        elif pid == ParamId.SIM_CONTACT_GAP_RAD:
+            fac.gap_rad = float(value)
+        elif pid == ParamId.CONTROL_PERIOD_US:
+            self._set_period_us(int(value))
+        if pid != ParamId.SIM_RESET:
+            self.params[pid] = value
+        self.plant = fac.build(1e6 / self.period_us)
+        self.count = self.plant.encoder_count
+        self._frozen_torque_s = 0.0
+        self._param_reply(pid, ParamResult.OK, value)
+
+    def _set_period_us(self, period_us: int) -> None:
+        self.period_us = period_us
+        self.period_s = period_us * 1e-6
+        self._max_catch_up = max(1, round(MAX_CATCH_UP_S / self.period_s))
+        self._next_step_wall = self.clock() + self.period_s
+        if self._watchdog_follows_period:
+            self.params[ParamId.WATCHDOG_TIMEOUT_US] = round(
+                min(default_watchdog_s(self.period_s), 1.0) * 1e6)
+            self._apply_params()
 
     def _param_reply(self, pid: int, result: ParamResult, value: float) -> None:
         self._emit(

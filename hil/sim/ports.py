@@ -22,6 +22,7 @@ from __future__ import annotations
 import os
 import select
 import socket
+import sys
 import threading
 import time
 import tty
@@ -30,7 +31,7 @@ from collections.abc import Callable
 import can
 
 from firmware_protocol.can_ids import can_id
-from firmware_protocol.enums import MessageType
+from firmware_protocol.enums import MessageType, StateCommand
 from firmware_protocol.messages import MESSAGES
 from hil.drivers.canmsg import FrameMessage
 from hil.sim.amplifier import SimulatedAmplifier
@@ -71,6 +72,9 @@ class DevicePort:
         pass
 
 
+_QUICK_STOP = bytes([int(StateCommand.QUICK_STOP)])
+
+
 class CanIdMap:
     """Arbitration id <-> MessageType for one node, built once. ``broadcast``: also receive
     the node-0 ids of the messages that may be broadcast (QUICK_STOP, IDENTITY_REQUEST)."""
@@ -83,6 +87,24 @@ class CanIdMap:
             for t in MessageType:
                 if MESSAGES[t].broadcast_ok:
                     self.rx[can_id(t, 0)] = t
+        # node 0 (docs/protocol.md): STATE_CONTROL's QUICK_STOP and IDENTITY_REQUEST, always
+        self.broadcast = {can_id(MessageType.STATE_CONTROL, 0): MessageType.STATE_CONTROL,
+                          can_id(MessageType.IDENTITY_REQUEST, 0): MessageType.IDENTITY_REQUEST}
+
+    def lookup(self, arb: int, data: bytes, *, extended: bool = False,
+               remote: bool = False) -> MessageType | None:
+        """The message a received frame is for this node, or None: 29-bit and RTR frames
+        are not the protocol's; a broadcast STATE_CONTROL counts only as QUICK_STOP
+        (unless ``broadcast`` delivers every node-0 frame to a core that decides itself)."""
+        if extended or remote:
+            return None
+        t = self.rx.get(arb)
+        if t is not None:
+            return t
+        t = self.broadcast.get(arb)
+        if t is MessageType.STATE_CONTROL and data[:1] != _QUICK_STOP:
+            return None
+        return t
 
 
 def accept_broadcast(port: DevicePort) -> DevicePort:
@@ -111,13 +133,14 @@ class BusPort(DevicePort):
         if self._pending is not None:
             out.append(self._pending)
             self._pending = None
-        rx = self.ids.rx
+        lookup = self.ids.lookup
         recv = self.bus.recv
         while len(out) < max_frames or not max_frames:
             msg = recv(0.0)
             if msg is None:
                 break
-            t = rx.get(msg.arbitration_id)
+            t = lookup(msg.arbitration_id, msg.data, extended=msg.is_extended_id,
+                       remote=msg.is_remote_frame)
             if t is not None and not msg.is_error_frame:
                 out.append((t, bytes(msg.data)))
         return out
@@ -127,7 +150,8 @@ class BusPort(DevicePort):
             return
         msg = self.bus.recv(max(timeout_s, 0.0))
         if msg is not None:
-            t = self.ids.rx.get(msg.arbitration_id)
+            t = self.ids.lookup(msg.arbitration_id, msg.data, extended=msg.is_extended_id,
+                                remote=msg.is_remote_frame)
             if t is not None and not msg.is_error_frame:
                 self._pending = (t, bytes(msg.data))
 
@@ -156,6 +180,9 @@ class PtyPair:
         os.set_blocking(self.master_fd, False)
         self.path = os.ttyname(self.slave_fd)
         self.overflowed = 0  # bytes dropped because nobody read the slave side
+
+    def fds(self) -> list[int]:
+        return [self.master_fd]
 
     def read(self) -> bytes:
         try:
@@ -195,7 +222,9 @@ class PtyPair:
 class TcpStream:
     """A byte stream on 127.0.0.1 with the interface of :class:`PtyPair`: what a network
     serial adapter (ser2net, an ESP32 bridge) offers, opened by pyserial as
-    ``socket://HOST:PORT``. One client at a time; a new one replaces the old."""
+    ``socket://HOST:PORT``. One client at a time: while it is connected a second one is
+    accepted and closed at once (counted in ``refused``, said on stderr), never given the
+    link; once the first has gone the next one is served."""
 
     def __init__(self, host: str = "127.0.0.1", port: int = 0) -> None:
         self.listener = socket.socket(socket.AF_INET, socket.SOCK_STREAM)
@@ -207,22 +236,32 @@ class TcpStream:
         self.path = f"socket://{self.host}:{self.port}"
         self.client: socket.socket | None = None
         self.overflowed = 0
+        self.refused = 0
 
     @property
     def master_fd(self) -> int:
         return (self.client or self.listener).fileno()
 
+    def fds(self) -> list[int]:
+        """Descriptors to wait on: the client, and the listener (a new or second client)."""
+        return [self.listener.fileno()] + ([self.client.fileno()] if self.client else [])
+
     def read(self) -> bytes:
         try:
-            conn, _ = self.listener.accept()
+            conn, peer = self.listener.accept()
         except BlockingIOError:
             pass
         else:
-            conn.setsockopt(socket.IPPROTO_TCP, socket.TCP_NODELAY, 1)
-            conn.setblocking(False)
             if self.client is not None:
-                self.client.close()
-            self.client = conn
+                # the link belongs to the first client: a second one is turned away
+                self.refused += 1
+                conn.close()
+                print(f"sim-amp: refused a second client from {peer[0]}:{peer[1]} (the link "
+                      "is in use)", file=sys.stderr, flush=True)
+            else:
+                conn.setsockopt(socket.IPPROTO_TCP, socket.TCP_NODELAY, 1)
+                conn.setblocking(False)
+                self.client = conn
         if self.client is None:
             return b""
         try:
@@ -257,6 +296,19 @@ class TcpStream:
                     pass
 
 
+# Spin (do not sleep) this long before the watchdog deadline.
+WATCHDOG_SPIN_S = 1e-3
+
+
+def run_queue_wait_s() -> float:
+    """Time this thread has spent runnable but not running (Linux schedstat), or 0."""
+    try:
+        with open("/proc/thread-self/schedstat", "rb") as fh:
+            return int(fh.read().split()[1]) * 1e-9
+    except (OSError, IndexError, ValueError):
+        return 0.0
+
+
 class AmpServer:
     """Serve one simulated amplifier on one port."""
 
@@ -266,6 +318,8 @@ class AmpServer:
         self._stop = threading.Event()
         self._thread: threading.Thread | None = None
         self.error: BaseException | None = None
+        # (time since the last command at the trip, the timeout, run-queue wait) per trip
+        self.watchdog_reports: list[tuple[float, float, float]] = []
 
     def pump(self, max_frames: int = 0) -> int:
         """One non-blocking pass: deliver input, run time-driven work, send output.
@@ -308,10 +362,35 @@ class AmpServer:
                         if self.pump():
                             end = clock() + spin_s
                 now = amp.clock()
-                # wake for input, or for the next watchdog / heartbeat / step deadline
-                self.port.wait(min(amp.next_deadline(now) - now, 0.05))
+                wd = amp.watchdog_deadline()
+                if wd - now < WATCHDOG_SPIN_S:
+                    self._watch_the_watchdog(wd)
+                    continue
+                # wake for input, or for the next watchdog / heartbeat / step deadline (the
+                # watchdog's a little early: the last stretch is spun, see below)
+                self.port.wait(min(amp.next_deadline(now) - now, wd - WATCHDOG_SPIN_S - now,
+                                   0.05))
         finally:
             amp.shutdown()
+
+    def _watch_the_watchdog(self, deadline: float) -> None:
+        """Spin up to the watchdog deadline, so it trips on time (an OS sleep wakes 0.1-1 ms
+        late), unless a command comes first. A trip is said on stderr with how long the
+        process waited on the run queue meanwhile: a starved simulator, not a slow watchdog."""
+        amp = self.amp
+        trips = amp.watchdog_trips
+        rq0 = run_queue_wait_s()
+        while amp.watchdog_deadline() == deadline and amp.watchdog_trips == trips:
+            self.pump()
+            if amp.clock() > deadline + 0.1:
+                break  # a clock that does not move with the wall (tests)
+        if amp.watchdog_trips != trips:
+            self.watchdog_reports.append(
+                (amp.last_watchdog_s, amp.watchdog_s, run_queue_wait_s() - rq0))
+            el, lim, rq = self.watchdog_reports[-1]
+            print(f"sim-amp: watchdog trip {el * 1e6:.0f} us after the last command (seq "
+                  f"{amp.last_seq}; limit {lim * 1e6:.0f} us); {rq * 1e6:.0f} us on the run "
+                  f"queue in the last {WATCHDOG_SPIN_S * 1e3:g} ms", file=sys.stderr, flush=True)
 
     # thread mode (in-process realtime runs)
     def start(self) -> AmpServer:

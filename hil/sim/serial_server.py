@@ -11,7 +11,7 @@ from __future__ import annotations
 from collections.abc import Callable
 from typing import Any
 
-from firmware_protocol.enums import MessageType
+from firmware_protocol.enums import MessageType, StateCommand
 from firmware_protocol.serial_framing import Deframer, frame
 from hil.sim.ports import DevicePort, Frame, PtyPair
 
@@ -43,6 +43,10 @@ class SerialServer(DevicePort):
         for t, node, payload in self.deframer.feed(data):
             if node == self.node_id or (node == 0 and self.accept_broadcast):
                 out.append((t, payload))
+            elif node == 0 and (t is MessageType.IDENTITY_REQUEST or (
+                    t is MessageType.STATE_CONTROL
+                    and payload[:1] == bytes([int(StateCommand.QUICK_STOP)]))):
+                out.append((t, payload))  # broadcast (docs/protocol.md)
             else:
                 self.foreign += 1
         return out

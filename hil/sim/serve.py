@@ -11,6 +11,7 @@ SIGINT stops it cleanly with the torque off.
 from __future__ import annotations
 
 import argparse
+import os
 import signal
 import sys
 import time
@@ -38,7 +39,11 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--bitrate", type=int_range(10_000, 1_000_000), default=1_000_000,
                    help="slcan: bitrate of the simulated bus [bit/s] (the host must select it)")
     p.add_argument("--config", default=None, help="amplifier config (default configs/amplifier.toml)")
-    p.add_argument("--sample", default="hard_springs", help="Table 2 sample in the gripper")
+    p.add_argument("--sample", default="hard_springs",
+                   help="Table 2 sample in the gripper at start (a host on a simulated link "
+                        "sets the one its --sample names)")
+    p.add_argument("--samples", default=None,
+                   help="samples file (default: the packaged configs/samples/table2.toml)")
     p.add_argument("--seed", type=int_range(0, 2**32 - 1), default=0, help="plant noise seed")
     p.add_argument("--node-id", type=int_range(1, 31), default=None, help="node id (default from config)")
     p.add_argument("--time-mode", choices=("lockstep", "realtime"), default=None)
@@ -70,7 +75,7 @@ def _amplifier(args: argparse.Namespace):  # -> SimulatedAmplifier
     from hil.sim.amp_config import load_amplifier_config
     from hil.sim.c_amplifier import amplifier_class
     from hil.sim.faults import FaultInjection
-    from hil.sim.inprocess import make_gripper
+    from hil.sim.simplant import PlantFactory
 
     cfg = load_amplifier_config(args.config)
     update: dict[str, Any] = {}
@@ -95,8 +100,9 @@ def _amplifier(args: argparse.Namespace):  # -> SimulatedAmplifier
         cfg = validate(AmplifierConfig, {**cfg.model_dump(), **update}, "command line")
     inject = FaultInjection.parse(args.inject)
     # compile the plant before announcing readiness (numba caches, but the first call loads)
-    make_gripper(args.sample, cfg.rate_hz, args.seed).step(0.0)
-    plant = make_gripper(args.sample, cfg.rate_hz, args.seed)
+    factory = PlantFactory(args.sample, samples_path=args.samples, seed=args.seed)
+    factory.build(cfg.rate_hz).step(0.0)
+    plant = factory.build(cfg.rate_hz)
     kw: dict[str, Any] = {}
     if args.protocol_major is not None:
         kw["protocol_major"] = args.protocol_major
@@ -107,7 +113,8 @@ def _amplifier(args: argparse.Namespace):  # -> SimulatedAmplifier
             return amplifier_class("c")(plant, cfg, inject=inject, **kw)
         except FirmwareBuildError as exc:
             raise UsageError(f"--firmware c: {exc}") from None
-    return amplifier_class("python")(plant, cfg, inject=inject, **kw)
+    # the Python amplifier also takes the simulation-only parameters (rate, sample, reset)
+    return amplifier_class("python")(plant, cfg, inject=inject, plant_factory=factory, **kw)
 
 
 class _GarbagePort:
@@ -189,11 +196,17 @@ def _self_test(args: argparse.Namespace, amp: Any) -> int:
     """--serve virtual: the amplifier and a host driver in this process, lockstep."""
     import can
 
+    from firmware_protocol.enums import ParamId
     from hil.drivers.amplifier import AmplifierDriver
     from hil.drivers.transports import CanTransport
     from hil.sim.ports import AmpServer, BusPort
 
     channel = args.channel or "hil-sim-self-test"
+    if args.watchdog_ms is None:
+        # one process shares the CPU with the host: a 5 ms watchdog would trip on the
+        # first scheduler stall of a loaded machine, which says nothing about the protocol
+        amp.params[ParamId.WATCHDOG_TIMEOUT_US] = 1_000_000
+        amp._apply_params()
     server = AmpServer(amp, BusPort(can.Bus(interface="virtual", channel=channel), amp.cfg.node_id))
     transport = CanTransport(amp.cfg.node_id, interface="virtual", channel=channel)
     transport.attach_peer(lambda: server.pump(1))
@@ -242,7 +255,8 @@ def run(args: argparse.Namespace) -> int:
     print(
         f"sim-amp: {port.description}; firmware {args.firmware}, node {amp.cfg.node_id}, "
         f"{amp.time_mode}, "
-        f"{amp.cfg.rate_hz:g} Hz, watchdog {amp.watchdog_s * 1e3:g} ms, sample {args.sample}",
+        f"{amp.cfg.rate_hz:g} Hz, watchdog {amp.watchdog_s * 1e3:g} ms, sample {args.sample} "
+        "(the host may set rate, sample and watchdog)",
         file=sys.stderr,
         flush=True,
     )
@@ -258,6 +272,12 @@ def run(args: argparse.Namespace) -> int:
             file=sys.stderr,
             flush=True,
         )
+    if stopping["flag"]:
+        # stopped by SIGTERM/SIGINT with the torque off and the port closed: leave now.
+        # The interpreter's own teardown (numba, scipy) takes 1-2 s, past the 0.5 s a
+        # supervisor of this process may wait.
+        sys.stdout.flush()
+        os._exit(0)
     return 0
 
 

@@ -7,7 +7,7 @@ as the real daemon (linux-can/socketcand) speaks it::
     client: < open can0 >        server: < ok >      (or < error unknown bus >)
     client: < rawmode >          server: < ok >
     client: < send 101 8 0 1 2 3 4 5 6 7 >           (hex bytes, no padding)
-    server: < frame 181 12.000250 0011223344556677 > (seconds.microseconds, packed hex)
+    server: < frame 181 1765000000.000250 0011223344556677 > (epoch seconds.microseconds)
 
 Each reply is sent as one TCP segment, because the client reads the handshake
 replies with single ``recv`` calls and compares them literally. One client at a
@@ -23,6 +23,8 @@ import time
 
 from firmware_protocol.enums import MessageType
 from hil.sim.ports import CanIdMap, DevicePort, Frame
+
+RAWMODE_QUIET_S = 0.005
 
 
 class SocketcandServer(DevicePort):
@@ -50,6 +52,9 @@ class SocketcandServer(DevicePort):
         self._t0 = time.time()
         self.sessions = 0
         self.refused = 0
+        self._quiet_until = 0.0
+        self._held: list[tuple[MessageType, bytes]] = []
+        self.held_back = 0  # frames held in the moment after rawmode's ok
 
     def fds(self) -> list[int]:
         return [self.client.fileno() if self.client is not None else self.listener.fileno()]
@@ -113,6 +118,8 @@ class SocketcandServer(DevicePort):
             self._drop_client()
             return []
         self._buf += data.decode("ascii", errors="replace")
+        if self._quiet_until and self.mode == "raw":
+            self._end_quiet()  # the client has read rawmode's ok: it speaks again
         out: list[Frame] = []
         buf = self._buf
         while True:
@@ -148,6 +155,11 @@ class SocketcandServer(DevicePort):
         if verb == "rawmode":
             self.mode = "raw"
             self._send("< ok >")
+            # python-can's client compares its next recv with '< ok >' literally: a frame
+            # sent right behind it would land in the same read. Frames wait until the client
+            # speaks again, or 5 ms
+            self._held = []
+            self._quiet_until = time.perf_counter() + RAWMODE_QUIET_S
             return None
         if verb == "bcmmode":
             self.mode = "bcm"
@@ -167,7 +179,8 @@ class SocketcandServer(DevicePort):
             if len(data) != n:
                 self.refused += 1
                 return None
-            t = self.ids.rx.get(arb)
+            # socketcand writes a 29-bit id with 8 hex digits, an 11-bit one with 3
+            t = self.ids.lookup(arb, data, extended=len(words[1]) > 3)
             return (t, data) if t is not None else None
         self.refused += 1
         self._send("< error unknown command >")
@@ -176,15 +189,27 @@ class SocketcandServer(DevicePort):
     def write_frame(self, msg_type: MessageType, payload: bytes) -> None:
         if self.mode != "raw":
             return
+        if self._quiet_until:
+            if time.perf_counter() < self._quiet_until:
+                self._held.append((msg_type, payload))  # sent once the client has spoken
+                self.held_back += 1
+                return
+            self._end_quiet()
         arb = self.ids.tx[msg_type]
-        ts = time.time() - self._t0
+        ts = time.time()  # socketcand stamps frames with the kernel's epoch time
         ident = f"{arb:08X}" if arb > 0x7FF else f"{arb:03X}"
         self._send(f"< frame {ident} {ts:.6f} {payload.hex().upper()} >")
+
+    def _end_quiet(self) -> None:
+        self._quiet_until = 0.0
+        held, self._held = self._held, []
+        for t, p in held:
+            self.write_frame(t, p)
 
     def write_corrupt(self, msg_type: MessageType, payload: bytes) -> None:
         # socketcand forwards a CAN error frame as "< error ID TS >"
         if self.mode == "raw":
-            self._send(f"< error 20000000 {time.time() - self._t0:.6f} >")
+            self._send(f"< error 20000000 {time.time():.6f} >")
 
     def close(self) -> None:
         self._drop_client()
