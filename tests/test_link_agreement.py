@@ -15,6 +15,7 @@ from hil.errors import IncompatibleDeviceError
 from hil.recording import read_recording
 from hil.runtime.simamp import SimAmpProcess
 from hil.sim.amplifier import SimulatedAmplifier
+from hil.sim.c_amplifier import FIRMWARES, amplifier_class
 from hil.sim.inprocess import InProcessAmplifier, make_gripper
 from hil.sim.ports import AmpServer, BusPort
 from hil.sim.simplant import PlantFactory
@@ -35,12 +36,14 @@ def test_rate_mismatch_refused_with_both_rates_before_enable():
         drv.close()
 
 
-def test_simulated_amplifier_follows_the_host_rate_and_resets_its_plant():
+@pytest.mark.parametrize("firmware", FIRMWARES)
+def test_simulated_amplifier_follows_the_host_rate_and_resets_its_plant(firmware):
     fac = PlantFactory("sponges")
     fac.build(1000.0).step(0.0)   # compile the plant before the watchdog runs
-    amp = SimulatedAmplifier(fac.build(1000.0), plant_factory=fac)
-    server = AmpServer(amp, BusPort(can.Bus(interface="virtual", channel="agree-rate"), 1))
-    transport = CanTransport(1, interface="virtual", channel="agree-rate")
+    amp = amplifier_class(firmware)(fac.build(1000.0), plant_factory=fac)
+    channel = f"agree-rate-{firmware}"
+    server = AmpServer(amp, BusPort(can.Bus(interface="virtual", channel=channel), 1))
+    transport = CanTransport(1, interface="virtual", channel=channel)
     transport.attach_peer(lambda: server.pump(1))
     drv = AmplifierDriver(transport, rate_hz=2000.0)
     try:
@@ -58,6 +61,16 @@ def test_simulated_amplifier_follows_the_host_rate_and_resets_its_plant():
         assert drv.try_param(ParamId.SIM_RESET, 1)[0] == ParamResult.OK
         drv.connect()
         assert drv.telemetry.encoder_count == 0   # a fresh plant at rest at 0
+        # the sample the host asks for is the plant's, whichever firmware answers
+        index = fac.names.index("hard_springs")
+        assert drv.try_param(ParamId.SIM_SAMPLE_INDEX, index)[0] == ParamResult.OK
+        assert amp.plant.sample.label == fac.samples["hard_springs"].label
+        assert drv.read_param(ParamId.SIM_SAMPLE_INDEX) == index
+        # refused while enabled, by either firmware, and nothing changes
+        drv.enable()
+        assert drv.try_param(ParamId.SIM_SAMPLE_INDEX, 0)[0] == ParamResult.NOT_WHILE_ENABLED
+        assert amp.plant.sample.label == fac.samples["hard_springs"].label
+        drv.disable()
     finally:
         drv.close()
         server.close()

@@ -29,12 +29,13 @@ import time
 from collections.abc import Callable
 from typing import Any
 
-from firmware_protocol import clib
+from firmware_protocol import clib, messages
 from firmware_protocol.enums import DeviceState, FaultCode, MessageType, ParamId, ParamResult
+from firmware_protocol.errors import FrameError
 from firmware_protocol.params import PARAMS
 from firmware_protocol.version import PROTOCOL_VERSION_MAJOR, PROTOCOL_VERSION_MINOR
 from hil.sim.amp_config import AmplifierConfig
-from hil.sim.amplifier import TORQUE_MEAS_MAX_NM, Plant, SimulatedAmplifier
+from hil.sim.amplifier import _PLANT_PARAMS, TORQUE_MEAS_MAX_NM, Plant, SimulatedAmplifier
 from hil.sim.faults import FaultInjection
 
 FIRMWARES = ("python", "c")
@@ -111,11 +112,13 @@ class CFirmwareAmplifier(SimulatedAmplifier):
         clock: Callable[[], float] = time.perf_counter,
         protocol_major: int = PROTOCOL_VERSION_MAJOR,
         protocol_minor: int = PROTOCOL_VERSION_MINOR,
+        plant_factory: Any = None,
     ) -> None:
         self._dev = None
         self._lib = lib = clib.load()
         super().__init__(plant, config, time_mode=time_mode, inject=inject, clock=clock,
-                         protocol_major=protocol_major, protocol_minor=protocol_minor)
+                         protocol_major=protocol_major, protocol_minor=protocol_minor,
+                         plant_factory=plant_factory)
         self._now: float | None = None
         self._in_command = False
         self._stepped = False
@@ -191,6 +194,9 @@ class CFirmwareAmplifier(SimulatedAmplifier):
                node_id: int | None = None) -> None:
         if self.muted:
             return
+        if msg_type == MessageType.PARAM_WRITE and self._plant_param(payload) is not None:
+            self._write_plant_param_in_python(payload, now_s)
+            return
         self._now = self.clock() if now_s is None else now_s
         self._in_command = msg_type == MessageType.COMMAND
         self._stepped = False
@@ -201,6 +207,28 @@ class CFirmwareAmplifier(SimulatedAmplifier):
         finally:
             self._in_command = False
             self._now = None
+
+    @staticmethod
+    def _plant_param(payload: bytes) -> int | None:
+        """The id of a well-formed write of the period or a simulation-only parameter."""
+        try:
+            pid = int(messages.decode(MessageType.PARAM_WRITE, payload)["param_id"])
+        except FrameError:
+            return None   # malformed: the C core rejects it with its own reason
+        return pid if pid in _PLANT_PARAMS else None
+
+    def _write_plant_param_in_python(self, payload: bytes, now_s: float | None) -> None:
+        """The period and the simulation-only parameters change the plant, which lives in
+        Python: the Python amplifier's checks and reply handle the write (refused while
+        enabled, out of range ...), then the C core's table takes the new values, so its
+        watchdog follows the period. Without this the core would accept a rate or sample
+        the plant never follows (wrong physics, silently)."""
+        now = self.clock() if now_s is None else now_s
+        self._on_param_write(payload, now)
+        for pid in (self._plant_param(payload), int(ParamId.CONTROL_PERIOD_US),
+                    int(ParamId.WATCHDOG_TIMEOUT_US)):
+            if pid in self.params and not PARAMS[pid].read_only:
+                self._lib.hgp_device_set_param(self._dev, pid, _raw(pid, self.params[pid]), 1)
 
     def poll(self, now_s: float | None = None) -> None:
         now = self.clock() if now_s is None else now_s

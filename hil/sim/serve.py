@@ -110,7 +110,7 @@ def _amplifier(args: argparse.Namespace):  # -> SimulatedAmplifier
         from firmware_protocol.cbuild import FirmwareBuildError
 
         try:
-            return amplifier_class("c")(plant, cfg, inject=inject, **kw)
+            return amplifier_class("c")(plant, cfg, inject=inject, plant_factory=factory, **kw)
         except FirmwareBuildError as exc:
             raise UsageError(f"--firmware c: {exc}") from None
     # the Python amplifier also takes the simulation-only parameters (rate, sample, reset)
