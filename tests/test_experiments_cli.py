@@ -10,6 +10,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from hil.sim.samples import DEFAULT_SAMPLES_PATH
 from tools.main import main
 
 QUICK = ["--rate-hz", "2000", "--duration-s", "2", "--jobs", "1"]
@@ -39,9 +40,11 @@ def test_reproduce_writes_results_figures_and_tables(tmp_path, capsys):
         truth = doc["summary"][e]["truth"]
         reduction = truth["all"]["reduction"]
         worst_p = max(p["p"] for p in truth["patterns"].values())
-        verdict = "meets" if reduction >= 0.75 and worst_p < 0.05 else "MISSES"
-        assert (f"{e}: reduction {100 * reduction:.1f}% on ground truth, worst pattern p = {worst_p:.2g}: "
-                f"{verdict} the target") in printed
+        sp = doc["summary"][e]["success"]["all"]["proposed"]
+        ok = reduction >= 0.75 and worst_p < 0.05 and sp["n_failed"] == 0
+        assert (f"{e}: reduction {100 * reduction:.1f}% on ground truth, worst pattern p = {worst_p:.2g}, "
+                f"proposed success {sp['n'] - sp['n_failed']}/{sp['n']}: "
+                f"{'meets' if ok else 'MISSES'} the target") in printed
     assert doc["meta"]["rate_hz"] == 2000.0 and len(doc["trials"]) == 96
     assert doc["summary"]["position"]["truth"]["all"]["n_proposed"] == 16
     for name in ("fig6_position_truth", "fig6_position_measured", "fig7_force_truth", "fig7_force_measured"):
@@ -85,7 +88,7 @@ def test_rate_sweep(tmp_path):
         (["--trial", "9:2:proposed"], "unknown pattern '9': choose from 1, 2, 3, 4"),
         (["--trial", "1:wood_blocks:proposed", "--experiment", "position"],
          "unknown sample 'wood_blocks' in the position experiment: "
-         f"{ROOT / 'configs/samples/table2.toml'} has balloons, puffs, sponges, vinyl_balls, soft_springs, "
+         f"{DEFAULT_SAMPLES_PATH} has balloons, puffs, sponges, vinyl_balls, soft_springs, "
          "hard_springs in that row"),
         (["--trial", "1:3:mrs"], "unknown method 'mrs': choose from mrs-a, mrs-b, proposed"),
         (["--trial", "1:6:mrs-a"],

@@ -38,12 +38,20 @@ def test_a_trial_that_trips_stops_there_torque_free():
     k = int(round(st.trip_time_s * RATE))
     assert st.ticks_run == k + 1 and 0.2 < st.trip_time_s < 1.5
     log = r.log
-    # the tripping tick is the first whose RFOB force is above the limit, as physical_check says
-    assert abs(log["f_rfob_nm"][k]) > 1.0 and np.all(np.abs(log["f_rfob_nm"][:k]) <= 1.0)
+    # the tripping tick is where physical_check (measured RFOB force and its predicted peak,
+    # hil/safety/limits.py) first refuses: replayed over the log with a fresh record, it passes
+    # every earlier tick and trips at k, before the RFOB force itself reaches the limit
+    # (measured 0.987 N m at the trip) and with the true force held under 1.05 x the limit
+    safety = make_safety(limits)
     row = np.zeros(1, ctrl.out.dtype)
-    for name in ctrl.out.dtype.names:
-        row[0][name] = log[name][k]
-    assert physical_check(make_safety(limits), row, log["x_meas_rad"][k], log["tau_ref_nm"][k]) == Trip.FORCE_LIMIT
+    codes = []
+    for i in range(k + 1):
+        for name in ctrl.out.dtype.names:
+            row[0][name] = log[name][i]
+        codes.append(physical_check(safety, row, log["x_meas_rad"][i], log["tau_ref_nm"][i]))
+    assert codes[-1] == Trip.FORCE_LIMIT and not any(codes[:-1])
+    assert 0.8 < abs(log["f_rfob_nm"][k]) and np.all(np.abs(log["f_rfob_nm"][:k]) <= 1.0)
+    assert st.max_true_force_nm <= 1.05 * limits.force_limit_nm
     # torque-free after the trip: the released finger is pushed out of the sample
     assert np.all(log["tau_ref_nm"][k + 1:] == 0.0)
     assert log["true_force_nm"][-1] < 0.2 * log["true_force_nm"][k]

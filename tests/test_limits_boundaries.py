@@ -21,7 +21,7 @@ from hil.control.method import OUT_DTYPE
 from hil.runtime.config import EstimatorWatchConfig, LimitsConfig, LinkWatchConfig, SafetyConfig
 from hil.runtime.supervisor import Supervisor, Trip
 from hil.sim.amp_config import AmplifierConfig
-from hil.sim.amplifier import SimulatedAmplifier
+from hil.sim.amplifier import WATCHDOG_LEAD_S, SimulatedAmplifier
 from hil.sim.plant import MotorFile, PlantConfig, SimulatedGripper
 from hil.sim.samples import Sample
 
@@ -197,14 +197,17 @@ def test_amplifier_position_window_holds_at_each_end_and_faults_one_count_past(s
     assert FaultCode.POSITION_LIMIT in _fault_codes(amp)
 
 
-def test_amplifier_watchdog_trips_past_its_timeout_not_at_it():
+def test_amplifier_watchdog_is_torque_free_by_its_timeout_inclusive():
+    """The watchdog removes the torque WATCHDOG_LEAD_S before the timeout runs out, so the
+    torque is off by max(3 periods, 5 ms) after the last fresh command, inclusive."""
     amp, clock = _amp(rate_hz=1000.0, watchdog_timeout_s=0.01)
     _state(amp, StateCommand.ENABLE)
     amp.handle(MessageType.COMMAND, encode_command(1, 0.01, 0))  # fed at t = 0
     assert amp.watchdog_s == pytest.approx(0.01)
-    clock.t = amp.watchdog_s  # exactly the timeout since the last fresh command
+    trip_at = amp.watchdog_s - WATCHDOG_LEAD_S
+    clock.t = math.nextafter(trip_at, 0.0)   # just before the lead: still enabled
     amp.poll()
     assert amp.state == DeviceState.ENABLED and amp.watchdog_trips == 0
-    clock.t = math.nextafter(amp.watchdog_s, 1.0)
+    clock.t = trip_at                        # at it (inclusive): torque-free
     amp.poll()
     assert amp.state == DeviceState.FAULT and amp.watchdog_trips == 1 and amp.torque_free

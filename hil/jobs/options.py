@@ -71,13 +71,13 @@ def add_bench_args(p: argparse.ArgumentParser, *, rate: bool = True,
                    help="override the link's CAN channel or serial URL (e.g. the pty path "
                         "'hil sim-amp' printed)")
     g.add_argument("--interface", help="override the link's python-can interface")
-    g.add_argument("--bitrate", type=int, help="override the link's CAN bitrate [bit/s]")
+    g.add_argument("--bitrate", type=int_range(1, 1_000_000), help="override the link's CAN bitrate [bit/s]")
     g.add_argument("--fd", action="store_true", default=None, help="CAN FD")
-    g.add_argument("--data-bitrate", type=int, help="CAN FD data bitrate [bit/s]")
+    g.add_argument("--data-bitrate", type=int_range(1, 8_000_000), help="CAN FD data bitrate [bit/s]")
     g.add_argument("--can-option", action="append", default=[], metavar="KEY=VALUE",
                    help="extra python-can interface argument (repeatable), e.g. port=29537")
-    g.add_argument("--baudrate", type=int, help="override a serial link's baud rate")
-    g.add_argument("--node-id", type=int, help="amplifier node id")
+    g.add_argument("--baudrate", type=int_range(1, 12_000_000), help="override a serial link's baud rate")
+    g.add_argument("--node-id", type=int_range(1, 31), help="amplifier node id")
     g.add_argument("--sample", metavar="NAME",
                    help="simulated sample (configs/samples/table2.toml), or the real object's label")
     g.add_argument("--samples", type=Path, metavar="FILE", default=DEFAULT_SAMPLES_PATH,

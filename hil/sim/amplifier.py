@@ -417,7 +417,9 @@ class SimulatedAmplifier:
         pid, value = int(d["param_id"]), d["value"]
         spec = PARAMS.get(pid)  # type: ignore[call-overload]
         if spec is None or pid not in self.params:
-            self._param_reply(pid, ParamResult.UNKNOWN_PARAM, value)
+            # echo nothing: a catalogued parameter this device lacks (simulation-only ones
+            # on a plain amplifier) may carry a value its own range cannot encode
+            self._param_reply(pid, ParamResult.UNKNOWN_PARAM, value if spec is None else 0)
         elif spec.read_only:
             self._param_reply(pid, ParamResult.READ_ONLY, self.params[pid])
         elif self.state == DeviceState.ENABLED:

@@ -164,8 +164,9 @@ MUTANTS: tuple[Mutant, ...] = (
            "if not self.position_min_counts <= count <= self.position_max_counts:",
            "if not count <= self.position_max_counts:", SIM_AMP, "issue: the lower limit was untested",
            ci=True),
-    Mutant("sim-amp-watchdog-early", AMP, "now - self._last_cmd_wall > self.watchdog_s",
-           "now - self._last_cmd_wall >= self.watchdog_s", SIM_AMP, "issue: watchdog boundary", ci=True),
+    Mutant("sim-amp-watchdog-late", AMP, "now - self._last_cmd_wall >= self.watchdog_s - WATCHDOG_LEAD_S",
+           "now - self._last_cmd_wall > self.watchdog_s - WATCHDOG_LEAD_S", SIM_AMP,
+           "issue: watchdog boundary (torque-free by the timeout, inclusive)", ci=True),
     Mutant("sim-amp-torque-limit-abs-dropped", AMP, "if abs(torque_nm) > self.torque_limit_nm:",
            "if torque_nm > self.torque_limit_nm:", SIM_AMP, "a large negative torque must fault"),
     # --- plant
