@@ -199,9 +199,12 @@ def test_killed_host_process_leaves_the_amplifier_torque_free(firmware):
 
 
 STOPPED_HOST = textwrap.dedent("""
-    import sys, time
+    import signal, sys, time
     from hil.drivers.amplifier import AmplifierDriver, sigterm_as_interrupt
     from hil.drivers.transports import SerialTransport
+    # Ctrl-C as in a terminal, whatever the test runner inherited (a shell's background job
+    # starts with SIGINT ignored, and Python then installs no KeyboardInterrupt handler)
+    signal.signal(signal.SIGINT, signal.default_int_handler)
     with sigterm_as_interrupt():
         with AmplifierDriver(SerialTransport(1, url=sys.argv[1]), rate_hz=1000.0,
                              telemetry_timeout_s=2.0, exchange_timeout_s=1.0) as drv:
