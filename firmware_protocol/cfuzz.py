@@ -37,7 +37,8 @@ BROADCAST = [mt for mt, s in MESSAGES.items() if s.broadcast_ok]
 _REASON_CODE = {r: i + 1 for i, r in enumerate(FRAME_ERROR_REASONS)}
 
 
-def _random_value(rng: random.Random, f) -> object:
+def random_value(rng: random.Random, f) -> object:
+    """A value for field ``f`` anywhere in its raw range (strict enums: a valid member)."""
     if f.kind == "scaled":
         return rng.randint(f.raw_min, f.raw_max) * f.scale
     if f.kind == "modular":
@@ -47,13 +48,14 @@ def _random_value(rng: random.Random, f) -> object:
     return rng.randint(f.raw_min, f.raw_max)
 
 
-def random_message(rng: random.Random) -> tuple[MessageType, int, bytes]:
-    mt = rng.choice(TYPES)
+def random_message(rng: random.Random, types=TYPES) -> tuple[MessageType, int, bytes]:
+    """A valid payload of a random message of ``types``, and a node id (0 for some broadcasts)."""
+    mt = rng.choice(types)
     spec = MESSAGES[mt]
-    fields = {f.field_name: _random_value(rng, f) for f in spec.fields()}
+    fields = {f.field_name: random_value(rng, f) for f in spec.fields()}
     if spec.has_param_value:
         switch = next(sc.subcon for sc in spec.struct.subcons if isinstance(sc.subcon, c.Switch))
-        fields["value"] = _random_value(rng, switch.cases.get(int(fields["param_id"]),
+        fields["value"] = random_value(rng, switch.cases.get(int(fields["param_id"]),
                                                               switch.default))
     node = 0 if mt in BROADCAST and rng.random() < 0.1 else rng.randint(1, 31)
     return mt, node, encode(mt, **fields)

@@ -22,42 +22,20 @@ from collections import Counter
 from dataclasses import dataclass, field
 
 import can
-import construct as c
 import serial
 
 from firmware_protocol.can_ids import can_id
+
+# one generator of valid messages for every fuzz run (the C differential fuzz's too)
+from firmware_protocol.cfuzz import BROADCAST, TYPES, random_message, random_value  # noqa: F401
 from firmware_protocol.enums import MessageType, StateCommand
-from firmware_protocol.messages import MESSAGES, encode
+from firmware_protocol.messages import encode
 from firmware_protocol.serial_framing import frame
 from hil.drivers.amplifier import AmplifierDriver
 from hil.drivers.transports import CanTransport, SerialTransport
 from hil.errors import AmplifierFaultError, DriverError
 
-TYPES = list(MessageType)
-BROADCAST = [mt for mt, s in MESSAGES.items() if s.broadcast_ok]
 NODE = 1
-
-
-def random_value(rng: random.Random, f) -> object:
-    if f.kind == "scaled":
-        return rng.randint(f.raw_min, f.raw_max) * f.scale
-    if f.kind == "modular":
-        return rng.randrange(-(1 << 33), 1 << 33)
-    if f.kind == "enum" and f.strict:
-        return rng.choice(sorted(f.valid))
-    return rng.randint(f.raw_min, f.raw_max)
-
-
-def random_message(rng: random.Random, types=TYPES) -> tuple[MessageType, int, bytes]:
-    mt = rng.choice(types)
-    spec = MESSAGES[mt]
-    fields = {f.field_name: random_value(rng, f) for f in spec.fields()}
-    if spec.has_param_value:
-        switch = next(sc.subcon for sc in spec.struct.subcons if isinstance(sc.subcon, c.Switch))
-        fields["value"] = random_value(rng, switch.cases.get(int(fields["param_id"]),
-                                                             switch.default))
-    node = 0 if mt in BROADCAST and rng.random() < 0.1 else rng.randint(1, 31)
-    return mt, node, encode(mt, **fields)
 
 
 def mutate(rng: random.Random, data: bytes) -> bytes:
