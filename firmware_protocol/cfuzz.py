@@ -61,7 +61,9 @@ def random_message(rng: random.Random, types=TYPES) -> tuple[MessageType, int, b
     return mt, node, encode(mt, **fields)
 
 
-def mutate(rng: random.Random, data: bytes) -> bytes:
+def mutate(rng: random.Random, data: bytes, *, resize_tail: bool = False) -> bytes:
+    """One random corruption of ``data``; the fifth kind is pure garbage of a random
+    length, or with ``resize_tail`` a truncation or a short extension of ``data``."""
     b = bytearray(data)
     kind = rng.randrange(5)
     if kind == 0 and b:  # flip 1-3 bits
@@ -74,6 +76,9 @@ def mutate(rng: random.Random, data: bytes) -> bytes:
         b.insert(rng.randrange(len(b) + 1), rng.randrange(256))
     elif kind == 3 and b:  # overwrite a byte
         b[rng.randrange(len(b))] = rng.randrange(256)
+    elif resize_tail:  # truncate or extend
+        b = b[: rng.randrange(len(b) + 1)] if rng.random() < 0.5 else b + bytes(
+            rng.randrange(256) for _ in range(rng.randint(1, 4)))
     else:  # pure garbage of a random length
         b = bytearray(rng.randrange(256) for _ in range(rng.randrange(12)))
     return bytes(b)

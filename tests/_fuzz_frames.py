@@ -28,6 +28,7 @@ from firmware_protocol.can_ids import can_id
 
 # one generator of valid messages for every fuzz run (the C differential fuzz's too)
 from firmware_protocol.cfuzz import BROADCAST, TYPES, random_message, random_value  # noqa: F401
+from firmware_protocol.cfuzz import mutate as _mutate
 from firmware_protocol.enums import MessageType, StateCommand
 from firmware_protocol.messages import encode
 from firmware_protocol.serial_framing import frame
@@ -39,22 +40,8 @@ NODE = 1
 
 
 def mutate(rng: random.Random, data: bytes) -> bytes:
-    b = bytearray(data)
-    kind = rng.randrange(5)
-    if kind == 0 and b:  # flip 1-3 bits
-        for _ in range(rng.randint(1, 3)):
-            i = rng.randrange(len(b))
-            b[i] ^= 1 << rng.randrange(8)
-    elif kind == 1 and b:  # drop a byte
-        del b[rng.randrange(len(b))]
-    elif kind == 2:  # insert a byte
-        b.insert(rng.randrange(len(b) + 1), rng.randrange(256))
-    elif kind == 3 and b:  # overwrite a byte
-        b[rng.randrange(len(b))] = rng.randrange(256)
-    else:  # truncate or extend
-        b = b[: rng.randrange(len(b) + 1)] if rng.random() < 0.5 else b + bytes(
-            rng.randrange(256) for _ in range(rng.randint(1, 4)))
-    return bytes(b)
+    """The shared corruptions, truncating or extending as the fifth kind."""
+    return _mutate(rng, data, resize_tail=True)
 
 
 class MessagePool:
