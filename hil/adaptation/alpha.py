@@ -54,6 +54,11 @@ METHOD_PAPER = 0
 METHOD_ROBUST = 1
 METHODS = {"paper": METHOD_PAPER, "robust": METHOD_ROBUST}
 
+# Impedance-consistent completion (blend_commands): which command takes the blend's residual.
+COMPLETE_OFF = 0
+COMPLETE_FORCE = 1      # position demonstrations (they agree on x): the force command
+COMPLETE_POSITION = 2   # force demonstrations (they agree on f): the position command
+
 FALLBACK_NONE = 0
 FALLBACK_WARMUP = 1
 FALLBACK_SMALL_DEN = 2      # paper: |den| < den_min; robust: the prior outweighs the data
@@ -87,6 +92,11 @@ ALPHA_DTYPE = np.dtype(
         ("lam2", "f8"),
         ("prior_alpha", "f8"),
         ("started", "i8"),
+        # impedance-consistent completion (blend_commands)
+        ("num", "f8"),
+        ("complete", "i8"),         # COMPLETE_*: which channel takes the blend's residual
+        ("contact_floor_nm", "f8"),
+        ("residual", "f8"),         # num - alpha_A den of the tick (N m)
     ]
 )
 
@@ -105,6 +115,8 @@ def make_alpha(
     prior_alpha: float = 1.0,
     position_min_rad: float = -math.inf,
     position_max_rad: float = math.inf,
+    complete: int = COMPLETE_OFF,
+    contact_floor_nm: float = 0.1,
 ) -> np.ndarray:
     """The alpha record; ``method`` 'paper' (eqs. 14-18 as written) or 'robust' (module docstring)."""
     if method not in METHODS:
@@ -123,6 +135,8 @@ def make_alpha(
     r["prior_alpha"] = prior_alpha
     r["position_min_rad"] = position_min_rad
     r["position_max_rad"] = position_max_rad
+    r["complete"] = complete
+    r["contact_floor_nm"] = contact_floor_nm
     return rec
 
 
@@ -132,6 +146,7 @@ def alpha_step(al, have_estimate, m, d, k, h, xa, va, aa, fa, xb, vb, ab, fb):
     r = al[0]
     den = fa - fb + k * (xb - xa) + d * (vb - va) + m * (ab - aa)
     r.den = den
+    r.num = h - fb + k * xb + d * vb + m * ab
     if have_estimate == 0:
         r.fallback = FALLBACK_WARMUP
         r.alpha_a = 1.0
@@ -178,6 +193,7 @@ def alpha_step_robust(al, have_estimate, m, d, k, h, xa, va, aa, fa, xb, vb, ab,
     den = fa - fb + k * (xb - xa) + d * (vb - va) + m * (ab - aa)
     num = h - fb + k * xb + d * vb + m * ab
     r.den = den
+    r.num = num
     prev = r.alpha_a
     if have_estimate == 0:
         r.fallback = FALLBACK_WARMUP
@@ -224,6 +240,44 @@ def blend_alpha(al, have_estimate, m, d, k, h, xa, va, aa, fa, xb, vb, ab, fb):
     if al[0].method == METHOD_ROBUST:
         return alpha_step_robust(al, have_estimate, m, d, k, h, xa, va, aa, fa, xb, vb, ab, fb)
     return alpha_step(al, have_estimate, m, d, k, h, xa, va, aa, fa, xb, vb, ab, fb)
+
+
+@njit(cache=True)
+def blend_commands(al, alpha, have_estimate, k, xa, fa, xb, fb):
+    """The blended commands x_C, f_C of eqs. (10)-(11) for this tick's alpha_A.
+
+    The robust rule completes them so that they satisfy the estimated impedance of C
+    (module docstring, 4.): the residual r = num - alpha_A den = Z_C(x_C) - f_C goes
+    into the command the demonstrations disagree on, weighted by how far the
+    demonstrations are in contact, and the force command never pulls."""
+    r = al[0]
+    beta = 1.0 - alpha
+    x_cmd = alpha * xa + beta * xb
+    f_cmd = alpha * fa + beta * fb
+    r.residual = 0.0
+    if r.method != METHOD_ROBUST:
+        return x_cmd, f_cmd
+    if r.complete != COMPLETE_OFF and have_estimate != 0:
+        res = r.num - alpha * r.den
+        floor = r.contact_floor_nm
+        # 0 below the floor (free space: the demonstrations' own motion), 1 from twice it
+        w = (max(abs(fa), abs(fb)) - floor) / floor
+        w = 0.0 if w < 0.0 else (1.0 if w > 1.0 else w)
+        res *= w
+        if r.complete == COMPLETE_FORCE:
+            f_cmd += res
+            r.residual = res
+        elif k > 0.0:
+            # x_C moves along C's estimated stiffness; never by more than the demonstrations'
+            # own spread from x_C, so a poor K estimate cannot throw the position
+            dx = res / k
+            lim = abs(xa - xb) + abs(alpha) * abs(xa - xb)
+            dx = max(-lim, min(lim, dx))
+            x_cmd -= dx
+            r.residual = res
+    if f_cmd < 0.0:  # a grasp never pulls
+        f_cmd = 0.0
+    return x_cmd, f_cmd
 
 
 class AlphaBlender:

@@ -65,6 +65,11 @@ class AdaptationConfig(StrictModel):
     window_s: float = Field(0.002, gt=0, le=1)          # least-squares window (exponential)
     max_rate_per_ms: float = Field(0.2, gt=0, le=1000)  # |delta alpha_A| per millisecond
     prior_alpha: float = Field(1.0, ge=-1000, le=1000)  # where alpha_A goes when den says nothing
+    # robust rule: the blend's residual against C's estimated impedance goes into the command the
+    # demonstrations disagree on ("auto": force for position demonstrations, position for force
+    # ones), above contact_floor_nm of demonstrated force (below it: free space, none).
+    complete: Literal["auto", "force", "position", "off"] = "auto"
+    contact_floor_nm: float = Field(0.1, gt=0, le=100)
     # Safety clamp on alpha_A (not in the paper): extrapolation beyond it is refused.
     alpha_min: float = Field(-10.0, ge=-1000, le=0)
     alpha_max: float = Field(11.0, ge=1, le=1000)

@@ -27,7 +27,14 @@ import enum
 import numpy as np
 from numba import njit
 
-from hil.adaptation.alpha import METHOD_ROBUST, blend_alpha, make_alpha
+from hil.adaptation.alpha import (
+    COMPLETE_FORCE,
+    COMPLETE_OFF,
+    COMPLETE_POSITION,
+    blend_alpha,
+    blend_commands,
+    make_alpha,
+)
 from hil.adaptation.demonstration import Demonstration, check_pair
 from hil.control.config import GainsConfig
 from hil.control.excitation import ExcitationBuffers, excitation_step
@@ -143,11 +150,8 @@ def controller_tick(
             table[k, 0], table[k, 1], table[k, 2], table[k, 3],
             table[k, 4], table[k, 5], table[k, 6], table[k, 7],
         )
-        beta = 1.0 - alpha
-        x_cmd = alpha * table[k, 0] + beta * table[k, 4]
-        f_cmd = alpha * table[k, 3] + beta * table[k, 7]
-        if al[0].method == METHOD_ROBUST and f_cmd < 0.0:  # a grasp never pulls (hil.adaptation.alpha)
-            f_cmd = 0.0
+        x_cmd, f_cmd = blend_commands(al, alpha, e.have_estimate, e.k, table[k, 0], table[k, 3],
+                                      table[k, 4], table[k, 7])
     else:
         x_cmd = table[k, 0]
         f_cmd = table[k, 3]
@@ -267,7 +271,8 @@ class Controller:
             ad.den_min, ad.alpha_min, ad.alpha_max, method=ad.method, period_s=period_s,
             den_rel_min=ad.den_rel_min, force_floor_nm=ad.force_floor_nm, window_s=ad.window_s,
             max_rate_per_ms=ad.max_rate_per_ms, prior_alpha=ad.prior_alpha, position_min_rad=lim.position_min_rad,
-            position_max_rad=lim.position_max_rad,
+            position_max_rad=lim.position_max_rad, complete=self._complete(ad.complete, demo_a),
+            contact_floor_nm=ad.contact_floor_nm,
         )
         self.out = np.zeros(1, OUT_DTYPE)
         self._tick = 0
@@ -277,6 +282,15 @@ class Controller:
             self.estimator.rec, self.estimator.ring, self.estimator.normal, self.estimator.rhs,
             self.estimator.work, self.alpha, self.out,
         )
+
+    @staticmethod
+    def _complete(setting: str, demo_a: Demonstration | None) -> int:
+        """The channel the robust blend's residual goes into (hil.adaptation.alpha.blend_commands)."""
+        if setting == "off" or demo_a is None:
+            return COMPLETE_OFF
+        if setting == "force" or (setting == "auto" and demo_a.mode == "position"):
+            return COMPLETE_FORCE
+        return COMPLETE_POSITION
 
     @staticmethod
     def _build_table(mode, rate_hz, position_cmd_rad, force_cmd_nm, demo_a, demo_b, grasp_intent) -> np.ndarray:
