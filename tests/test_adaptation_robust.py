@@ -24,7 +24,8 @@ from hil.sim.plant import SimulatedGripper, load_plant_config
 
 RATE = 10_000.0
 ROBUST = dict(method="robust", period_s=1 / RATE, den_rel_min=0.05, force_floor_nm=0.02, window_s=0.002,
-              max_rate_per_ms=0.2, position_min_rad=-0.35, position_max_rad=1.75)
+              max_rate_per_ms=0.2, position_min_rad=-0.35, position_max_rad=1.75,
+              contact_floor_nm=0.01)  # the forces here (0.1 N m) are contact: the weight is 1
 
 
 def _den_crossing(blender: AlphaBlender) -> np.ndarray:

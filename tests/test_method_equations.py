@@ -246,23 +246,24 @@ def test_estimator_mid_window_off_the_recompute_gives_m_d_k_h(n_samples):
 
 def test_blended_commands_are_eqs_10_and_13_with_each_ticks_alpha():
     """x_C = alpha_A x_A + alpha_B x_B, f_C = alpha_A f_A + alpha_B f_B, alpha_B = 1 - alpha_A,
-    tick by tick, from the demonstrations' own arrays and the alpha the tick logged."""
-    from _runtime_helpers import RATE, adaptive_controller, position_demos
+    tick by tick, from the demonstrations' own arrays and the alpha the tick logged (the
+    paper's rule; the robust rule completes these commands, tests/test_adaptation_robust.py)."""
+    from _runtime_helpers import RATE, gains, position_demos
 
-    from hil.adaptation.alpha import METHOD_ROBUST
+    from hil.control.method import Controller, ControlMode
     from hil.experiments.trial import run_direct
     from hil.sim.inprocess import make_gripper
 
     demo_a, demo_b = position_demos()
-    ctrl = adaptive_controller()
+    g = gains()
+    g = g.model_copy(update={"adaptation": g.adaptation.model_copy(update={"method": "paper"})})
+    ctrl = Controller(g, RATE, ControlMode.ADAPTIVE, demo_a=demo_a, demo_b=demo_b)
     log = run_direct(ctrl, make_gripper("sponges", RATE, seed=0)).log
     alpha = log["alpha_a"]
     assert np.ptp(alpha) > 0.1 and np.mean(np.abs(alpha - 1.0) > 0.05) > 0.5  # a real blend
     np.testing.assert_allclose(log["x_cmd_rad"], alpha * demo_a.position_rad + (1 - alpha) * demo_b.position_rad,
                                rtol=1e-12, atol=1e-15)
     f_blend = alpha * demo_a.force_nm + (1 - alpha) * demo_b.force_nm
-    if ctrl.alpha[0]["method"] == METHOD_ROBUST:  # the robust rule: a grasp never pulls
-        f_blend = np.maximum(f_blend, 0.0)
     np.testing.assert_allclose(log["f_cmd_nm"], f_blend, rtol=1e-12, atol=1e-15)
 
 

@@ -97,6 +97,10 @@ ALPHA_DTYPE = np.dtype(
         ("complete", "i8"),         # COMPLETE_*: which channel takes the blend's residual
         ("contact_floor_nm", "f8"),
         ("residual", "f8"),         # num - alpha_A den of the tick (N m)
+        ("contact_w", "f8"),        # contact_weight of the tick
+        ("res_avg", "f8"),          # the residual averaged over window_s
+        ("envelope_w", "f8"),       # how far the demonstrations' envelope is open (1: contact)
+        ("release_step", "f8"),     # the most envelope_w closes in a tick
     ]
 )
 
@@ -116,7 +120,8 @@ def make_alpha(
     position_min_rad: float = -math.inf,
     position_max_rad: float = math.inf,
     complete: int = COMPLETE_OFF,
-    contact_floor_nm: float = 0.1,
+    contact_floor_nm: float = 0.05,
+    release_s: float = 0.01,
 ) -> np.ndarray:
     """The alpha record; ``method`` 'paper' (eqs. 14-18 as written) or 'robust' (module docstring)."""
     if method not in METHODS:
@@ -137,6 +142,7 @@ def make_alpha(
     r["position_max_rad"] = position_max_rad
     r["complete"] = complete
     r["contact_floor_nm"] = contact_floor_nm
+    r["release_step"] = period_s / release_s
     return rec
 
 
@@ -187,6 +193,14 @@ def admissible_interval(r, xa, xb):
 
 
 @njit(cache=True)
+def contact_weight(f_nm, floor):
+    """How far a demonstration force means contact: 0 below ``floor`` (free space), 1 from
+    twice it, linear between (continuous in the force)."""
+    w = (abs(f_nm) - floor) / floor
+    return 0.0 if w < 0.0 else (1.0 if w > 1.0 else w)
+
+
+@njit(cache=True)
 def alpha_step_robust(al, have_estimate, m, d, k, h, xa, va, aa, fa, xb, vb, ab, fb):
     """The robust rule (module docstring): return alpha_A for this tick."""
     r = al[0]
@@ -211,8 +225,15 @@ def alpha_step_robust(al, have_estimate, m, d, k, h, xa, va, aa, fa, xb, vb, ab,
         r.s_dn += b * (den * num - r.s_dn)
     r.lam2 = lam2
     target = (r.s_dn + lam2 * r.prior_alpha) / (r.s_dd + lam2)
+    # Unless both demonstrations are in contact, the impedance of C says nothing about how
+    # to weigh them: alpha_A holds, and moves (at the rate limit) only as far as needed to
+    # reach [0, 1], where the blend interpolates between the demonstrations' own motions.
+    w = contact_weight(min(abs(fa), abs(fb)), r.contact_floor_nm)
+    r.contact_w = w
+    held = 0.0 if prev < 0.0 else (1.0 if prev > 1.0 else prev)
+    target = w * target + (1.0 - w) * held
     state = FALLBACK_NONE
-    if r.s_dd < lam2:
+    if r.s_dd < lam2 or w < 1.0:
         state = FALLBACK_SMALL_DEN
         r.n_small_den += 1
     step = target - prev
@@ -243,7 +264,7 @@ def blend_alpha(al, have_estimate, m, d, k, h, xa, va, aa, fa, xb, vb, ab, fb):
 
 
 @njit(cache=True)
-def blend_commands(al, alpha, have_estimate, k, xa, fa, xb, fb):
+def blend_commands(al, alpha, have_estimate, k, xa, fa, xb, fb, f_meas):
     """The blended commands x_C, f_C of eqs. (10)-(11) for this tick's alpha_A.
 
     The robust rule completes them so that they satisfy the estimated impedance of C
@@ -251,19 +272,20 @@ def blend_commands(al, alpha, have_estimate, k, xa, fa, xb, fb):
     into the command the demonstrations disagree on, weighted by how far the
     demonstrations are in contact, and the force command never pulls."""
     r = al[0]
+    r.residual = 0.0
+    if r.method != METHOD_ROBUST:
+        beta = 1.0 - alpha
+        return alpha * xa + beta * xb, alpha * fa + beta * fb
     beta = 1.0 - alpha
     x_cmd = alpha * xa + beta * xb
     f_cmd = alpha * fa + beta * fb
-    r.residual = 0.0
-    if r.method != METHOD_ROBUST:
-        return x_cmd, f_cmd
     if r.complete != COMPLETE_OFF and have_estimate != 0:
-        res = r.num - alpha * r.den
-        floor = r.contact_floor_nm
-        # 0 below the floor (free space: the demonstrations' own motion), 1 from twice it
-        w = (max(abs(fa), abs(fb)) - floor) / floor
-        w = 0.0 if w < 0.0 else (1.0 if w > 1.0 else w)
-        res *= w
+        # all of it while both demonstrations press with twice the floor, none once either
+        # is out of contact (free space: the demonstrations' own motion)
+        # averaged over the rule's window like alpha_A itself: num and den carry the noise of
+        # x'' and the RFOB force tick by tick
+        r.res_avg += r.ew_beta * ((r.num - alpha * r.den) - r.res_avg)
+        res = r.res_avg * r.contact_w
         if r.complete == COMPLETE_FORCE:
             f_cmd += res
             r.residual = res
@@ -275,6 +297,19 @@ def blend_commands(al, alpha, have_estimate, k, xa, fa, xb, fb):
             dx = max(-lim, min(lim, dx))
             x_cmd -= dx
             r.residual = res
+    # Out of contact (the demonstrations and C: its measured force) the commands stay inside
+    # the demonstrations' own envelope (between A's and B's position and force); the envelope
+    # opens with the contact weight, so the commands follow it continuously. While C still
+    # presses it stays open: C leaves its own deformation before the envelope closes.
+    # It closes over at least release_s (the commands move from C's deformation to the
+    # envelope smoothly) and opens at once (contact needs its commands at once).
+    w = max(r.contact_w if have_estimate != 0 else 0.0, contact_weight(f_meas, r.contact_floor_nm))
+    w = max(w, r.envelope_w - r.release_step)
+    r.envelope_w = w
+    x_in = min(max(x_cmd, min(xa, xb)), max(xa, xb))
+    f_in = min(max(f_cmd, min(fa, fb)), max(fa, fb))
+    x_cmd = x_in + w * (x_cmd - x_in)
+    f_cmd = f_in + w * (f_cmd - f_in)
     if f_cmd < 0.0:  # a grasp never pulls
         f_cmd = 0.0
     return x_cmd, f_cmd

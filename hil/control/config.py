@@ -69,7 +69,10 @@ class AdaptationConfig(StrictModel):
     # demonstrations disagree on ("auto": force for position demonstrations, position for force
     # ones), above contact_floor_nm of demonstrated force (below it: free space, none).
     complete: Literal["auto", "force", "position", "off"] = "auto"
-    contact_floor_nm: float = Field(0.1, gt=0, le=100)
+    contact_floor_nm: float = Field(0.05, gt=0, le=100)
+    # robust rule, out of contact: the blended commands close into the demonstrations' envelope
+    # over this time after C and the demonstrations let go
+    release_s: float = Field(0.01, gt=0, le=1)
     # Safety clamp on alpha_A (not in the paper): extrapolation beyond it is refused.
     alpha_min: float = Field(-10.0, ge=-1000, le=0)
     alpha_max: float = Field(11.0, ge=1, le=1000)

@@ -151,7 +151,7 @@ def controller_tick(
             table[k, 4], table[k, 5], table[k, 6], table[k, 7],
         )
         x_cmd, f_cmd = blend_commands(al, alpha, e.have_estimate, e.k, table[k, 0], table[k, 3],
-                                      table[k, 4], table[k, 7])
+                                      table[k, 4], table[k, 7], f_fb)
     else:
         x_cmd = table[k, 0]
         f_cmd = table[k, 3]
@@ -272,7 +272,7 @@ class Controller:
             den_rel_min=ad.den_rel_min, force_floor_nm=ad.force_floor_nm, window_s=ad.window_s,
             max_rate_per_ms=ad.max_rate_per_ms, prior_alpha=ad.prior_alpha, position_min_rad=lim.position_min_rad,
             position_max_rad=lim.position_max_rad, complete=self._complete(ad.complete, demo_a),
-            contact_floor_nm=ad.contact_floor_nm,
+            contact_floor_nm=ad.contact_floor_nm, release_s=ad.release_s,
         )
         self.out = np.zeros(1, OUT_DTYPE)
         self._tick = 0
