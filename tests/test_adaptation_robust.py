@@ -118,3 +118,107 @@ def test_closed_loop_alpha_step_is_bounded_and_force_command_never_pulls():
             # measured on this row: the paper's alpha_A jumps by more than 1 in a tick
             assert st.max_alpha_step > 1.0
             assert st.den_sign_changes >= 1
+
+
+def _demos(mode, cmd, samples, rate, gains, plant, cycle=None):
+    from hil.control.commands import force_cycle_commands
+
+    out = []
+    for seed, s in enumerate(samples, start=1):
+        if cycle is None:
+            ctrl = Controller(gains, rate, ControlMode.POSITION, position_cmd_rad=cmd)
+        else:
+            x, f, intent = force_cycle_commands(rate, 10.0, cycle)
+            ctrl = Controller(gains, rate, ControlMode.FORCE_HANDOVER, position_cmd_rad=x, force_cmd_nm=f,
+                              grasp_intent=intent)
+        out.append(run_direct(ctrl, SimulatedGripper(plant, s, 1 / rate, seed=seed)).demonstration(mode))
+    return out
+
+
+@pytest.mark.slow
+@pytest.mark.timeout(300)
+def test_far_extrapolation_on_a_soft_hardening_sample_stays_inside_the_safety_limits():
+    """The trips of the randomized set (docs/reproduction.md): position pattern 4 of row 3 of
+    --sample-seed 1 (A, B 3.05 and 4.39 N m/rad whose forces nearly cross at 0.95 rad, C a soft
+    0.57 N m/rad). The blend alone asks alpha_A beyond the clamp and its force command is then
+    C's force times 3: the finger passes 1.75 rad (position_limit, measured 2.78 s in). Completed
+    with C's estimated impedance (adaptation.complete, hil.adaptation.alpha.blend_commands) the
+    trial runs through and tracks eq. (19) (measured 0.029 rad RMSE; MRS with A or B trips too)."""
+    from hil.control.commands import paper_position_command
+    from hil.sim.samples import Sample
+
+    rate = 10_000.0
+    plant, base = load_plant_config(), load_gains()
+    cmd = paper_position_command(rate, 10.0)
+
+    def sample(k, b, d):
+        return Sample(label=f"k {k}", stiffness_at_ref_nm_per_rad=k, hardening_per_rad=b, damping_nms_per_rad=d)
+
+    da, db = _demos("position", cmd, [sample(3.0455, 0.8832, 0.01841), sample(4.3924, 0.2284, 0.00256)],
+                    rate, base, plant)
+    c = sample(0.5658, 0.7998, 0.00548)
+    res = {}
+    for complete in ("off", "auto"):
+        g = base.model_copy(update={"adaptation": base.adaptation.model_copy(
+            update={"method": "robust", "complete": complete})})
+        r = run_direct(Controller(g, rate, ControlMode.ADAPTIVE, demo_a=da, demo_b=db),
+                       SimulatedGripper(plant, c, 1 / rate, seed=3), reference_position_rad=cmd)
+        res[complete] = r
+    assert res["off"].failed and res["off"].stats.safety_trips == ["position_limit"]
+    auto = res["auto"]
+    assert not auto.failed
+    assert auto.rmse_position_true_rad < 0.06                     # measured 0.029 rad
+    assert auto.stats.max_alpha_step <= 0.02 + 1e-12              # 0.2 per ms at 10 kHz
+    assert np.all(auto.log["f_cmd_nm"] >= 0.0)
+
+
+@pytest.mark.slow
+@pytest.mark.timeout(300)
+@pytest.mark.parametrize("mode", ["position", "force"])
+def test_free_space_alpha_follows_the_demonstrations_own_motion(mode):
+    """Grasp cycles (issue 14): demonstrations that let go five times, replayed with the robust
+    blend on a sample far outside them (extrapolation, alpha_A near its clamp in contact).
+    Out of contact (both demonstrations and C, ground truth) alpha_A moves into [0, 1] at its
+    rate limit, the commands close into the demonstrations' envelope within release_s plus
+    the command rate limit's catch-up, never pull, and the trial trips nothing."""
+    from hil.control.commands import GraspCycle, position_cycle_command
+    from hil.sim.samples import load_samples
+
+    rate = 10_000.0
+    cycle = GraspCycle()
+    plant = load_plant_config()
+    plant = plant.model_copy(update={"plant": plant.plant.model_copy(update=cycle.simulated_plant())})
+    base = load_gains()
+    tab = load_samples()
+    if mode == "position":
+        x = position_cycle_command(rate, 10.0, cycle)
+        pair, c = [tab["balloons"], tab["puffs"]], tab["soft_springs"]      # C 2.3x stiffer than B
+        da, db = _demos(mode, x, pair, rate, base, plant)
+    else:
+        pair, c = [tab["erasers"], tab["wood_blocks"]], tab["balloons"]      # C 5x softer than A
+        da, db = _demos(mode, None, pair, rate, base, plant, cycle=cycle)
+    r = run_direct(Controller(base, rate, ControlMode.ADAPTIVE, demo_a=da, demo_b=db),
+                   SimulatedGripper(plant, c, 1 / rate, seed=3))
+    log = r.log
+    assert not r.failed
+    alpha = log["alpha_a"]
+    assert np.abs(np.diff(alpha)).max() <= 0.02 + 1e-12           # 0.2 per ms at 10 kHz
+    assert np.all(log["f_cmd_nm"] >= 0.0)
+    free = (np.maximum(da.force_nm, db.force_nm) < 0.02) & (log["true_in_contact"] < 0.5)
+    assert free.mean() > 0.1                                      # the cycles spend 13-17% open
+    # measured: alpha_A in contact reaches its clamps, -10 (position) and +11 (force)
+    assert np.abs(alpha[~free] - 0.5).max() > 5.0
+    # 60 ms after every start of free space alpha_A is inside [0, 1] and the commands inside
+    # the demonstrations' own envelope (measured: 30-36 ms after each of the four releases)
+    settled = free.copy()
+    starts = np.flatnonzero(np.diff(free.astype(int)) == 1) + 1
+    for s in starts:
+        settled[s:s + 600] = False
+    assert settled.sum() > 0.05 * len(free)
+    assert np.all((alpha[settled] >= 0.0) & (alpha[settled] <= 1.0))
+    lo = np.minimum(da.position_rad, db.position_rad)
+    hi = np.maximum(da.position_rad, db.position_rad)
+    xc = log["x_cmd_rad"]
+    assert np.all((xc[settled] >= lo[settled] - 1e-9) & (xc[settled] <= hi[settled] + 1e-9))
+    f_hi = np.maximum(np.maximum(da.force_nm, db.force_nm), 0.0)   # never pulls: 0 where both read < 0
+    assert np.all(log["f_cmd_nm"][settled] <= f_hi[settled] + 1e-9)
