@@ -10,6 +10,8 @@ import math
 import pytest
 
 from hil.experiments import randomized as rz
+from hil.experiments.press import position_scale
+from hil.safety.config import LimitsConfig
 from hil.sim.samples import load_samples
 from tools.main import main
 
@@ -31,8 +33,16 @@ def test_draws_are_reproducible_and_inside_the_ranges():
             for s in ss:
                 assert 0.0 <= s.hardening_per_rad <= 6.0
                 assert 0.002 * 0.999 <= s.damping_nms_per_rad <= 0.05 * 1.001
-                if e == "position":  # eq. (19)'s peak press stays below 8.4 N m
-                    assert s.spring_force_nm(4 * math.pi / 9) <= 8.4 * 1.01
+                assert s.hardening_per_rad < s.stiffness_at_ref_nm_per_rad / s.reference_force_nm
+        # the position experiment presses the row's stiffest sample with at most 8.4 N m
+        # (70% of configs/safety.toml's 12 N m; hil.experiments.press)
+        scale = position_scale(row, LimitsConfig(force_limit_nm=12.0))
+        peak = scale * 4 * math.pi / 9
+        pos = [s for s in row.values() if s.position_number]
+        assert max(s.spring_force_nm(peak) for s in pos) <= 8.4 * (1 + 1e-9)
+        assert scale == 1.0 or max(s.spring_force_nm(peak) for s in pos) == pytest.approx(8.4)
+    # over 12 rows up to 15 N m/rad some position rows are too stiff for eq. (19)'s full depth
+    assert max(max(s.stiffness_at_ref_nm_per_rad for s in r.values() if s.position_number) for r in a) > 6.0
 
 
 @pytest.mark.timeout(600)

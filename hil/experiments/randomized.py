@@ -8,12 +8,10 @@ a samples file of its own (six position samples and six force samples, numbered
 =====================  ==============================================================
 tangent stiffness      log-uniform; adjacent samples of a row 1.3-2.0x apart (so the
                        pairs of patterns 3 and 4 can be as close as 1.3x); the row
-                       inside 0.5-15 N m/rad (force rows) or 0.5-6 N m/rad (position
-                       rows: eq. (19) presses 4 pi / 9 rad into the sample, and a
-                       stiffer one passes the 12 N m force limit in the demonstration)
+                       inside 0.5-15 N m/rad (both experiments; the position
+                       experiment presses a stiff row less deep, hil.experiments.press)
 hardening              uniform 0 .. 6 /rad (3x Table 2's largest, 2.0), capped where the
-                       model needs it (b < k / f_ref) and, in position rows, where
-                       eq. (19) would press beyond ``POSITION_PEAK_FORCE_NM``
+                       model needs it (b < k / f_ref)
 damping                log-uniform 0.002-0.05 N m s/rad
 =====================  ==============================================================
 
@@ -38,33 +36,14 @@ from hil.experiments.results import Results
 from hil.sim.samples import Sample
 
 REFERENCE_FORCE_NM = 0.2
-STIFFNESS_RANGE = {"position": (0.5, 6.0), "force": (0.5, 15.0)}
+STIFFNESS_RANGE = {"position": (0.5, 15.0), "force": (0.5, 15.0)}
 RATIO_RANGE = (1.3, 2.0)
 HARDENING_MAX_PER_RAD = 6.0
 DAMPING_RANGE = (0.002, 0.05)
-POSITION_PEAK_RAD = 4.0 * math.pi / 9.0      # eq. (19)'s peak
-POSITION_PEAK_FORCE_NM = 8.4                 # 70% of configs/safety.toml's 12 N m force limit
 
 
-def _peak_force_nm(k: float, b: float, p: float) -> float:
-    if b == 0.0:
-        return k * p
-    return (k / b - REFERENCE_FORCE_NM) * math.expm1(b * p)
-
-
-def _hardening_cap(k: float, experiment: str) -> float:
-    cap = min(HARDENING_MAX_PER_RAD, 0.9 * k / REFERENCE_FORCE_NM)
-    if experiment == "position":
-        lo, hi = 0.0, cap
-        if _peak_force_nm(k, hi, POSITION_PEAK_RAD) > POSITION_PEAK_FORCE_NM:
-            for _ in range(60):  # bisection: the peak force grows with b
-                mid = 0.5 * (lo + hi)
-                if _peak_force_nm(k, mid, POSITION_PEAK_RAD) > POSITION_PEAK_FORCE_NM:
-                    hi = mid
-                else:
-                    lo = mid
-            cap = lo
-    return cap
+def _hardening_cap(k: float) -> float:
+    return min(HARDENING_MAX_PER_RAD, 0.9 * k / REFERENCE_FORCE_NM)
 
 
 def _draw_row(rng: np.random.Generator, experiment: str) -> list[dict]:
@@ -78,7 +57,7 @@ def _draw_row(rng: np.random.Generator, experiment: str) -> list[dict]:
     ks = k1 * np.concatenate([[1.0], np.cumprod(ratios)])
     row = []
     for k in ks:
-        b = float(rng.uniform(0.0, _hardening_cap(float(k), experiment)))
+        b = float(rng.uniform(0.0, _hardening_cap(float(k))))
         d = math.exp(rng.uniform(math.log(DAMPING_RANGE[0]), math.log(DAMPING_RANGE[1])))
         row.append({"stiffness_at_ref_nm_per_rad": round(float(k), 4), "hardening_per_rad": round(b, 4),
                     "damping_nms_per_rad": round(d, 5)})
