@@ -49,9 +49,34 @@ class ExcitationConfig(StrictModel):
 
 
 class EstimatorConfig(StrictModel):
+    # "paper": the fixed 0.1 s window of Section II-C; "contact": the same window restarted at
+    # detected contact and release, M and D from the excitation band (hil.estimation.contact).
+    method: Literal["paper", "contact"] = "paper"
     window_s: float = Field(0.1, gt=0, le=10)
     # Smallest accepted pivot of the Jacobi-scaled normal matrix (1 = orthogonal regressors).
     min_relative_pivot: float = Field(1e-9, gt=0, lt=1)
+    # contact method: detection on the RFOB force (hysteresis), then a window growing from
+    # the restart, solved from min_samples_s on
+    contact_on_nm: float = Field(0.01, gt=0, le=100)
+    contact_off_nm: float = Field(0.005, gt=0, le=100)
+    contact_off_s: float = Field(0.002, gt=0, le=1)
+    min_samples_s: float = Field(0.002, gt=0, le=1)
+    # contact method: M and D from the high-passed (excitation band) regressors, memory
+    # md_memory_s, cut to md_carry_s at each detected contact; solved every md_every ticks
+    separate_md: bool = True
+    highpass_hz: float = Field(20.0, gt=0, le=10000)
+    md_memory_s: float = Field(0.5, gt=0, le=100)
+    md_carry_s: float = Field(0.05, gt=0, le=100)
+    md_min_s: float = Field(0.02, gt=0, le=100)
+    md_every: int = Field(10, ge=1, le=100000)
+
+    def contact_settings(self) -> dict:
+        """The keyword settings of hil.estimation.contact.init_contact (contact method only)."""
+        if self.method != "contact":
+            return {}
+        return {k: getattr(self, k) for k in (
+            "contact_on_nm", "contact_off_nm", "contact_off_s", "min_samples_s", "separate_md", "highpass_hz",
+            "md_memory_s", "md_carry_s", "md_min_s", "md_every")}
 
 
 class AdaptationConfig(StrictModel):

@@ -70,6 +70,8 @@ OUT_DTYPE = np.dtype(
         ("est_h", "f8"),
         ("est_ok", "f8"),
         ("est_status", "f8"),
+        ("est_in_contact", "f8"),    # the estimator's contact detector (contact method; 0 for paper)
+        ("est_restart_count", "f8"),  # window restarts so far (contact and release edges)
         ("noise_nm", "f8"),
         ("tau_ref_nm", "f8"),
         ("w_for", "f8"),
@@ -81,7 +83,8 @@ OUT_UNITS = {
     "f_fb_nm": "N m", "f_rfob_nm": "N m", "f_dis_nm": "N m", "v_rad_s": "rad/s",
     "a_rad_s2": "rad/s^2", "alpha_a": "1", "alpha_state": "enum", "den": "N m", "est_m": "kg m^2",
     "est_d": "N m s/rad", "est_k": "N m/rad", "est_h": "N m", "est_ok": "bool",
-    "est_status": "enum", "noise_nm": "N m", "tau_ref_nm": "N m", "w_for": "1",
+    "est_status": "enum", "est_in_contact": "bool", "est_restart_count": "count", "noise_nm": "N m",
+    "tau_ref_nm": "N m", "w_for": "1",
 }
 
 CTRL_DTYPE = np.dtype(
@@ -186,6 +189,8 @@ def controller_tick(
     o.est_h = e.h
     o.est_ok = 1.0 if (e.have_estimate == 1 and e.status == STATUS_OK) else 0.0
     o.est_status = e.status
+    o.est_in_contact = e.in_contact
+    o.est_restart_count = e.restarts
     o.noise_nm = noise
     o.tau_ref_nm = tau
     o.w_for = w_for
@@ -261,7 +266,9 @@ class Controller:
         self.excitation = ExcitationBuffers(
             ex.frequencies_hz, ex.scale, ex.window_s, period_s, enabled=mode.name.lower() in ex.modes
         )
-        self.estimator = EstimatorBuffers(g, gains.estimator.window_s, period_s, gains.estimator.min_relative_pivot)
+        es = gains.estimator
+        self.estimator = EstimatorBuffers(g, es.window_s, period_s, es.min_relative_pivot, es.method,
+                                          **es.contact_settings())
         ad = gains.adaptation
         self.alpha = make_alpha(
             ad.den_min, ad.alpha_min, ad.alpha_max, method=ad.method, period_s=period_s,

@@ -25,6 +25,15 @@ import math
 import numpy as np
 from numba import njit
 
+from hil.estimation.contact import (
+    CONTACT_FIELDS,
+    METHOD_CONTACT,
+    band_update,
+    detect_contact,
+    discount_band,
+    init_contact,
+)
+
 N_PARAMS = 4  # M, D, K, H
 
 STATUS_WARMING_UP = 0
@@ -59,14 +68,19 @@ ESTIMATOR_DTYPE = np.dtype(
         ("have_estimate", "i8"),
         ("status", "i8"),
         ("n_rejected", "i8"),
+        ("restarted", "i8"),  # 1 in the tick the contact method restarted its window
     ]
+    + CONTACT_FIELDS
 )
 
 
 class EstimatorBuffers:
     """The record plus its ring buffer and running sums (all preallocated)."""
 
-    def __init__(self, cutoff_rad_s: float, window_s: float, period_s: float, min_relative_pivot: float):
+    def __init__(self, cutoff_rad_s: float, window_s: float, period_s: float, min_relative_pivot: float,
+                 method: str = "paper", **contact):
+        """``method``: "paper" (the fixed window) or "contact" (hil.estimation.contact, whose
+        settings ``contact`` gives: see :func:`hil.estimation.contact.init_contact`)."""
         n = int(round(window_s / period_s))
         if n < 8:
             raise ValueError(f"estimator window {window_s} s holds only {n} samples at this rate")
@@ -76,6 +90,10 @@ class EstimatorBuffers:
         r["a"] = math.exp(-cutoff_rad_s * period_s)
         r["n_window"] = n
         r["min_pivot"] = min_relative_pivot
+        if method == "contact":
+            init_contact(r, method, period_s, **contact)
+        elif method != "paper" or contact:
+            raise ValueError(f"estimator method {method!r} with settings {sorted(contact)}")
         self.ring = np.zeros((n, N_PARAMS + 1))  # phi (4) and force
         self.normal = np.zeros((N_PARAMS, N_PARAMS))
         self.rhs = np.zeros(N_PARAMS)
@@ -153,8 +171,84 @@ def estimator_step(e, ring, normal, rhs, work, position_rad, force_nm):
     p0 = g * g * (position_rad - 2.0 * r.y1 + r.y2)  # x''_f
     p1 = g * (r.y1 - r.y2)  # x'_f
     p2 = r.y2  # x_f
-    p3 = 1.0
     y = r.ff
+    if r.method == METHOD_CONTACT:
+        return _contact_step(r, ring, normal, rhs, work, p0, p1, p2, y, force_nm)
+    _window_add(r, ring, normal, rhs, p0, p1, p2, y)
+    if r.count < r.n_window:
+        r.status = STATUS_WARMING_UP
+        return r.status
+    _solve_into_record(r, normal, rhs, work)
+    return r.status
+
+
+@njit(cache=True)
+def _contact_step(r, ring, normal, rhs, work, p0, p1, p2, y, force_nm):
+    """The ``contact`` method (hil.estimation.contact): restart the window at contact and
+    release edges, take M and D from the excitation band, solve from ``min_samples`` on."""
+    r.restarted = 0
+    if detect_contact(r, force_nm):
+        r.count = 0
+        r.idx = 0
+        r.since_refresh = 0
+        normal[:, :] = 0.0
+        rhs[:] = 0.0
+        r.restarts += 1
+        r.restarted = 1
+        if r.in_contact == 1:
+            discount_band(r)
+    if r.separate_md == 1:
+        band_update(r, p0, p1, p2, y)
+    _window_add(r, ring, normal, rhs, p0, p1, p2, y)
+    if r.count < r.min_samples:
+        r.status = STATUS_WARMING_UP
+        return r.status
+    # a window of a few ms cannot separate D x' from K x + H (x' is nearly constant): K and H
+    # only, with M and D from the excitation band where it has them, else none
+    if r.separate_md == 1 and r.in_contact == 1 and r.md_ok == 1:
+        _solve_kh_into_record(r, normal, rhs, r.md_m, r.md_d)
+    else:
+        _solve_kh_into_record(r, normal, rhs, 0.0, 0.0)
+    return r.status
+
+
+@njit(cache=True)
+def _solve_kh_into_record(r, normal, rhs, m, d):
+    """K and H from the window's normal equations with M and D given (partitioned solve)."""
+    c2 = rhs[2] - normal[2, 0] * m - normal[2, 1] * d
+    c3 = rhs[3] - normal[3, 0] * m - normal[3, 1] * d
+    n22 = normal[2, 2]
+    n33 = normal[3, 3]
+    if not (n22 > 0.0 and n33 > 0.0):
+        r.status = STATUS_ILL_CONDITIONED
+        return False
+    s2 = 1.0 / math.sqrt(n22)
+    s3 = 1.0 / math.sqrt(n33)
+    a = normal[2, 3] * s2 * s3
+    det = 1.0 - a * a
+    if det < r.min_pivot:
+        r.status = STATUS_ILL_CONDITIONED
+        return False
+    b2 = c2 * s2
+    b3 = c3 * s3
+    k = s2 * (b2 - a * b3) / det
+    h = s3 * (b3 - a * b2) / det
+    if not (math.isfinite(k) and math.isfinite(h)):
+        r.status = STATUS_NONFINITE_RESULT
+        return False
+    r.m = m
+    r.d = d
+    r.k = k
+    r.h = h
+    r.have_estimate = 1
+    r.status = STATUS_OK
+    return True
+
+
+@njit(cache=True)
+def _window_add(r, ring, normal, rhs, p0, p1, p2, y):
+    """Add one filtered sample to the sliding window's running sums (dropping the oldest)."""
+    p3 = 1.0
     n = r.n_window
     idx = r.idx
     if r.count >= n:  # remove the sample leaving the window
@@ -207,11 +301,6 @@ def estimator_step(e, ring, normal, rhs, work, position_rad, force_nm):
         for i in range(N_PARAMS):
             for j in range(i):
                 normal[i, j] = normal[j, i]
-    if r.count < n:
-        r.status = STATUS_WARMING_UP
-        return r.status
-    _solve_into_record(r, normal, rhs, work)
-    return r.status
 
 
 @njit(cache=True)
@@ -236,8 +325,9 @@ def _solve_into_record(r, normal, rhs, work):
 class ImpedanceEstimator:
     """Python handle: ``step(position_rad, rfob_force_nm)`` then read ``m, d, k, h, status``."""
 
-    def __init__(self, cutoff_rad_s: float, window_s: float, period_s: float, min_relative_pivot: float = 1e-9):
-        self.buf = EstimatorBuffers(cutoff_rad_s, window_s, period_s, min_relative_pivot)
+    def __init__(self, cutoff_rad_s: float, window_s: float, period_s: float, min_relative_pivot: float = 1e-9,
+                 method: str = "paper", **contact):
+        self.buf = EstimatorBuffers(cutoff_rad_s, window_s, period_s, min_relative_pivot, method, **contact)
 
     def step(self, position_rad: float, force_nm: float) -> int:
         b = self.buf

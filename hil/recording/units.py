@@ -42,6 +42,7 @@ _NAMED_UNITS: dict[str, str] = {
     "est_h": "N m",
     "est_ok": "bool",
     "est_status": "enum",
+    "est_in_contact": "bool",
     "alpha_state": "enum",
     "true_in_contact": "bool",
     "w_for": "1",

@@ -1,0 +1,78 @@
+"""The ``contact`` estimator (hil.estimation.contact): selectable, wired through the
+controller's output record, restarts at detected contact and release."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from hil.control.commands import GraspCycle, position_cycle_command
+from hil.control.config import load_gains
+from hil.control.method import Controller, ControlMode
+from hil.estimation.impedance import ImpedanceEstimator
+from hil.experiments.trial import run_direct
+from hil.sim.plant import SimulatedGripper, load_plant_config
+from hil.sim.samples import load_samples
+
+RATE_HZ = 10_000.0
+G_RAD_S = 800.0
+
+
+def _contact_kwargs(**over):
+    es = load_gains().estimator.model_copy(update={"method": "contact", **over})
+    return es.contact_settings()
+
+
+def _synthetic(k_nm_per_rad: float, contact_at_s: float, n: int, v_rad_s: float = 1.0):
+    """A finger closing at v_rad_s onto a linear spring at x = 0 (x < 0 free space); the RFOB
+    force is the true force through Q(s), as hil.control.observers gives it."""
+    t = np.arange(n) / RATE_HZ
+    x = v_rad_s * (t - contact_at_s) + 0.005 * np.sin(2 * math.pi * 3 * (t - contact_at_s))
+    f_true = np.where(x > 0, k_nm_per_rad * x, 0.0)
+    a = math.exp(-G_RAD_S / RATE_HZ)
+    f_rfob = np.empty(n)
+    acc = 0.0
+    for i in range(n):
+        acc = a * acc + (1 - a) * f_true[i]
+        f_rfob[i] = acc
+    return x, f_rfob
+
+
+def test_contact_method_restarts_at_contact_and_converges_within_20_ms():
+    x, f = _synthetic(2.0, 0.05, 1500)
+    est = ImpedanceEstimator(G_RAD_S, 0.1, 1 / RATE_HZ, 1e-9, "contact", **_contact_kwargs(separate_md=False))
+    paper = ImpedanceEstimator(G_RAD_S, 0.1, 1 / RATE_HZ)
+    k_c, k_p, flag = np.zeros(len(x)), np.zeros(len(x)), np.zeros(len(x))
+    for i in range(len(x)):
+        est.step(x[i], f[i])
+        paper.step(x[i], f[i])
+        k_c[i], k_p[i] = est.estimate[2], paper.estimate[2]
+        flag[i] = est.buf.rec[0]["in_contact"]
+    onset = int(np.argmax(x > 0))
+    detected = int(np.argmax(flag > 0))
+    # 0.01 N m at 2 N m/rad and 1 rad/s is 5 ms of penetration, plus the Q(s) lag (1.25 ms)
+    assert 0.004 * RATE_HZ < detected - onset < 0.008 * RATE_HZ
+    assert int(est.buf.rec[0]["restarts"]) == 1
+    i20 = onset + int(0.02 * RATE_HZ)
+    assert np.all(np.abs(k_c[i20:] / 2.0 - 1) < 0.05)      # measured: within 1% from 10 ms on
+    assert abs(k_p[i20] / 2.0 - 1) > 0.3                   # the paper's window still mixes free space
+
+
+def test_controller_reports_contact_flag_and_restarts_in_the_output_record():
+    rate = 10_000.0
+    cycle = GraspCycle()
+    pc = load_plant_config()
+    pc = pc.model_copy(update={"plant": pc.plant.model_copy(update=cycle.simulated_plant())})
+    g = load_gains()
+    g = g.model_copy(update={"estimator": g.estimator.model_copy(update={"method": "contact"})})
+    x = position_cycle_command(rate, 4.0, cycle)
+    log = run_direct(Controller(g, rate, ControlMode.POSITION, position_cmd_rad=x),
+                     SimulatedGripper(pc, load_samples()["sponges"], 1 / rate, seed=1)).log
+    det = log["est_in_contact"] > 0.5
+    true = log["true_in_contact"] > 0.5
+    # two grasps in 4 s: two contact and two release edges, each a restart
+    assert int(log["est_restart_count"][-1]) == 4
+    assert np.count_nonzero(np.diff(det.astype(int)) == 1) == 2
+    # the detector agrees with the truth except within a few ms of each edge
+    assert np.count_nonzero(det != true) < 4 * 0.01 * rate
