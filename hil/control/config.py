@@ -69,6 +69,11 @@ class EstimatorConfig(StrictModel):
     md_carry_s: float = Field(0.05, gt=0, le=100)
     md_min_s: float = Field(0.02, gt=0, le=100)
     md_every: int = Field(10, ge=1, le=100000)
+    md_skip_s: float = Field(0.02, ge=0, le=10)   # a contact's first transient stays out of the band sums
+    # prior on the window's curvature term: C = 0 unless the window spans more than this
+    quad_ridge_rad: float = Field(0.01, gt=0, le=10)
+    # prior on the window's D (the band's D, else 0): free where x' varies by more than this
+    d_ridge_rad_s: float = Field(0.1, gt=0, le=1000)
 
     def contact_settings(self) -> dict:
         """The keyword settings of hil.estimation.contact.init_contact (contact method only)."""
@@ -76,7 +81,7 @@ class EstimatorConfig(StrictModel):
             return {}
         return {k: getattr(self, k) for k in (
             "contact_on_nm", "contact_off_nm", "contact_off_s", "min_samples_s", "separate_md", "highpass_hz",
-            "md_memory_s", "md_carry_s", "md_min_s", "md_every")}
+            "md_memory_s", "md_carry_s", "md_min_s", "md_every", "md_skip_s", "quad_ridge_rad", "d_ridge_rad_s")}
 
 
 class AdaptationConfig(StrictModel):

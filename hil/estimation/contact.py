@@ -9,6 +9,15 @@ free space does not chatter). At either edge the sliding window of eq. (7) is em
 one; the window then grows from the restart and is solved as soon as it holds
 ``min_samples``.
 
+K is the tangent at the newest position. The samples harden (docs/transitions.md): across a
+window of a fast closing the tangent changes by 20-40 %, and a straight line through the
+window gives the secant at its middle, tens of ms late. So the window fits
+f - M x'' - D x' = K u + C u^2 + H_c with u = x - x_now (x_now the newest filtered position)
+and reports K = dK/du at u = 0 and H = H_c - K x_now, the paper's linear model eq. (7) as the
+tangent at the finger's position. The centred sums come from raw moment sums (x^0..x^4) kept
+beside the window's; a prior C = 0 with the weight of a ``quad_ridge_rad`` spread keeps C
+from fitting noise when the window barely moves.
+
 M and D from the excitation band. Over the 0.1 s window the slow grasp motion makes x'
 nearly a linear combination of x and the constant, so the window's least squares lets
 K and H absorb damping (bias about D x''/x'; tests/test_estimation_damping_leak.py).
@@ -27,6 +36,15 @@ from __future__ import annotations
 import math
 
 from numba import njit
+
+from hil.estimation.window import (
+    STATUS_ILL_CONDITIONED,
+    STATUS_NONFINITE_RESULT,
+    STATUS_OK,
+    STATUS_WARMING_UP,
+    solve_scaled_cholesky,
+    window_add,
+)
 
 CONTACT_FIELDS = [
     ("method", "i8"),            # 0 paper, 1 contact
@@ -52,6 +70,10 @@ CONTACT_FIELDS = [
     ("md_ok", "i8"),
     ("md_every", "i8"),
     ("md_tick", "i8"),
+    ("md_skip", "i8"),           # window samples after a restart before the band sums take any
+    ("quad_ridge4", "f8"),       # quad_ridge_rad ** 4
+    ("d_ridge2", "f8"),          # d_ridge_rad_s ** 2
+    ("x3", "f8"), ("x4", "f8"), ("qy", "f8"), ("qp0", "f8"), ("qp1", "f8"),  # window sums of x^3, x^4, x^2 y, ..
 ]
 
 METHOD_PAPER = 0
@@ -61,7 +83,8 @@ METHODS = {"paper": METHOD_PAPER, "contact": METHOD_CONTACT}
 
 def init_contact(r, method: str, period_s: float, *, contact_on_nm: float, contact_off_nm: float,
                  contact_off_s: float, min_samples_s: float, separate_md: bool, highpass_hz: float,
-                 md_memory_s: float, md_carry_s: float, md_min_s: float, md_every: int) -> None:
+                 md_memory_s: float, md_carry_s: float, md_min_s: float, md_every: int, md_skip_s: float,
+                 quad_ridge_rad: float, d_ridge_rad_s: float) -> None:
     """Write the contact settings into the estimator record ``r`` (one row)."""
     r["method"] = METHODS[method]
     r["contact_on_nm"] = contact_on_nm
@@ -75,6 +98,9 @@ def init_contact(r, method: str, period_s: float, *, contact_on_nm: float, conta
     r["md_ncarry"] = max(1.0, md_carry_s / period_s)
     r["md_nmin"] = max(1.0, md_min_s / period_s)
     r["md_every"] = max(1, int(md_every))
+    r["md_skip"] = int(round(md_skip_s / period_s))
+    r["quad_ridge4"] = quad_ridge_rad ** 4
+    r["d_ridge2"] = d_ridge_rad_s ** 2
 
 
 @njit(cache=True)
@@ -108,7 +134,7 @@ def band_update(r, p0, p1, p2, y):
     hy = a * (r.hhy + y - r.huy)
     r.hu0, r.hu1, r.hu2, r.huy = p0, p1, p2, y
     r.hh0, r.hh1, r.hh2, r.hhy = h0, h1, h2, hy
-    if r.in_contact == 0:
+    if r.in_contact == 0 or r.count < r.md_skip:  # free space, or the contact's first transient
         return
     n = r.md_n + 1.0
     if n > r.md_nmax:
@@ -133,28 +159,33 @@ def band_update(r, p0, p1, p2, y):
 
 
 @njit(cache=True)
-def _solve_band(r):
-    """3x3 Jacobi-scaled solve of the band sums for (M, D, K_band); keeps M, D on failure."""
-    if not (r.s00 > 0.0 and r.s11 > 0.0 and r.s22 > 0.0):
-        return
-    i0 = 1.0 / math.sqrt(r.s00)
-    i1 = 1.0 / math.sqrt(r.s11)
-    i2 = 1.0 / math.sqrt(r.s22)
-    a01 = r.s01 * i0 * i1
-    a02 = r.s02 * i0 * i2
-    a12 = r.s12 * i1 * i2
-    b0 = r.t0 * i0
-    b1 = r.t1 * i1
-    b2 = r.t2 * i2
+def solve3(s00, s01, s02, s11, s12, s22, t0, t1, t2, min_pivot):
+    """Symmetric 3x3 solve, Jacobi-scaled, by Cramer's rule; ok False if ill-conditioned."""
+    if not (s00 > 0.0 and s11 > 0.0 and s22 > 0.0):
+        return False, 0.0, 0.0, 0.0
+    i0 = 1.0 / math.sqrt(s00)
+    i1 = 1.0 / math.sqrt(s11)
+    i2 = 1.0 / math.sqrt(s22)
+    a01 = s01 * i0 * i1
+    a02 = s02 * i0 * i2
+    a12 = s12 * i1 * i2
+    b0 = t0 * i0
+    b1 = t1 * i1
+    b2 = t2 * i2
     det = 1.0 + 2.0 * a01 * a02 * a12 - a01 * a01 - a02 * a02 - a12 * a12
-    if not (det > 1e-9):
-        return
-    # Cramer's rule on the unit-diagonal scaled matrix
+    if not (det > min_pivot):
+        return False, 0.0, 0.0, 0.0
     x0 = (b0 * (1.0 - a12 * a12) - a01 * (b1 - a12 * b2) + a02 * (b1 * a12 - b2)) / det
     x1 = ((b1 - a12 * b2) - b0 * (a01 - a12 * a02) + a02 * (a01 * b2 - a02 * b1)) / det
-    m = x0 * i0
-    d = x1 * i1
-    if math.isfinite(m) and math.isfinite(d):
+    x2 = ((b2 - a12 * b1) - a01 * (a01 * b2 - a02 * b1) + b0 * (a01 * a12 - a02)) / det
+    return True, x0 * i0, x1 * i1, x2 * i2
+
+
+@njit(cache=True)
+def _solve_band(r):
+    """(M, D, K_band) from the band sums; keeps M, D on failure."""
+    ok, m, d, _ = solve3(r.s00, r.s01, r.s02, r.s11, r.s12, r.s22, r.t0, r.t1, r.t2, 1e-9)
+    if ok and math.isfinite(m) and math.isfinite(d):
         r.md_m = m
         r.md_d = d
         r.md_ok = 1
@@ -165,3 +196,107 @@ def discount_band(r):
     """At a detected contact: keep at most ``md_ncarry`` samples' worth of the band sums."""
     if r.md_n > r.md_ncarry:
         r.md_n = r.md_ncarry
+
+
+@njit(cache=True)
+def _extra_sums(r, p0, p1, p2, y, sign):
+    q = p2 * p2
+    r.x3 += sign * q * p2
+    r.x4 += sign * q * q
+    r.qy += sign * q * y
+    r.qp0 += sign * q * p0
+    r.qp1 += sign * q * p1
+
+
+@njit(cache=True)
+def contact_step(r, ring, normal, rhs, work, p0, p1, p2, y, force_nm):
+    """The ``contact`` method, one filtered sample; returns the status (impedance's codes)."""
+    r.restarted = 0
+    if detect_contact(r, force_nm):
+        r.count = 0
+        r.idx = 0
+        r.since_refresh = 0
+        normal[:, :] = 0.0
+        rhs[:] = 0.0
+        r.x3 = r.x4 = r.qy = r.qp0 = r.qp1 = 0.0
+        r.restarts += 1
+        r.restarted = 1
+        if r.in_contact == 1:
+            discount_band(r)
+    if r.separate_md == 1:
+        band_update(r, p0, p1, p2, y)
+    if r.count >= r.n_window:  # the sample leaving the window leaves the extra sums too
+        i = r.idx
+        _extra_sums(r, ring[i, 0], ring[i, 1], ring[i, 2], ring[i, 4], -1.0)
+    _extra_sums(r, p0, p1, p2, y, 1.0)
+    window_add(r, ring, normal, rhs, p0, p1, p2, y)
+    if r.since_refresh == 0:  # window_add recomputed its sums exactly: so do the extra ones
+        r.x3 = r.x4 = r.qy = r.qp0 = r.qp1 = 0.0
+        for i in range(r.count):
+            _extra_sums(r, ring[i, 0], ring[i, 1], ring[i, 2], ring[i, 4], 1.0)
+    if r.count < r.min_samples:
+        r.status = STATUS_WARMING_UP
+        return r.status
+    # M from the excitation band where it has it, else none; D's prior likewise
+    m = 0.0
+    d = 0.0
+    if r.separate_md == 1 and r.in_contact == 1 and r.md_ok == 1:
+        m = r.md_m
+        d = r.md_d
+    return _solve_tangent(r, normal, rhs, work, m, d, p2)
+
+
+@njit(cache=True)
+def _solve_tangent(r, normal, rhs, work, m, d0, x0):
+    """D, K (tangent at x0), C, H of the window with M given: the centred quadratic fit with
+    priors D = d0 and C = 0 (ridge). Scratch: rows 5-9 of ``work``."""
+    s0 = normal[3, 3]
+    s1 = normal[2, 3]
+    s2 = normal[2, 2]
+    s3 = r.x3
+    s4 = r.x4
+    y0 = rhs[3] - m * normal[0, 3]
+    y1 = rhs[2] - m * normal[0, 2]
+    y2 = r.qy - m * r.qp0
+    c = -x0
+    u1 = s1 + c * s0
+    u2 = s2 + c * (2.0 * s1 + c * s0)
+    u3 = s3 + c * (3.0 * s2 + c * (3.0 * s1 + c * s0))
+    u4 = s4 + c * (4.0 * s3 + c * (6.0 * s2 + c * (4.0 * s1 + c * s0)))
+    a = work[5:9, 0:4]
+    b = work[9, 0:4]
+    lam_d = s0 * r.d_ridge2
+    a[0, 0] = normal[1, 1] + lam_d
+    a[0, 1] = normal[1, 2] + c * normal[1, 3]
+    a[0, 2] = r.qp1 + c * (2.0 * normal[1, 2] + c * normal[1, 3])
+    a[0, 3] = normal[1, 3]
+    a[1, 1] = u2
+    a[1, 2] = u3
+    a[1, 3] = u1
+    a[2, 2] = u4 + s0 * r.quad_ridge4
+    a[2, 3] = u2
+    a[3, 3] = s0
+    for i in range(4):
+        for j in range(i):
+            a[i, j] = a[j, i]
+    b[0] = rhs[1] - m * normal[0, 1] + lam_d * d0
+    b[1] = y1 + c * y0
+    b[2] = y2 + c * (2.0 * y1 + c * y0)
+    b[3] = y0
+    out = work[4]
+    if not solve_scaled_cholesky(a, b, work, r.min_pivot, out):
+        r.status = STATUS_ILL_CONDITIONED  # keep the last estimate
+        return r.status
+    d = out[0]
+    k = out[1]
+    h = out[3] - k * x0
+    if not (math.isfinite(k) and math.isfinite(h) and math.isfinite(d)):
+        r.status = STATUS_NONFINITE_RESULT
+        return r.status
+    r.m = m
+    r.d = d
+    r.k = k
+    r.h = h
+    r.have_estimate = 1
+    r.status = STATUS_OK
+    return r.status

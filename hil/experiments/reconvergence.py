@@ -2,10 +2,9 @@
 
 For every true contact (``true_in_contact`` rising edge, ground truth) that lasts at least
 ``min_contact_s``: the time from the true onset until the estimated K stays within ``tol``
-of the true tangent stiffness for the rest of that contact. A contact whose estimate never
-settles counts its whole duration (the figure is then a lower bound, flagged ``settled``
-False). The first 1 ms of a contact is skipped as a start point only where the true tangent
-is undefined (zero penetration).
+of the true tangent stiffness for the rest of the ``horizon_s`` after the onset (or of the
+contact, if shorter). A contact whose estimate is still outside at the horizon counts the
+whole horizon (the figure is then a lower bound, flagged ``settled`` False).
 """
 
 from __future__ import annotations
@@ -20,11 +19,12 @@ def contacts(log: np.ndarray, rate_hz: float, min_contact_s: float = 0.1) -> lis
             if (b - a) / rate_hz >= min_contact_s]
 
 
-def reconvergence_s(log: np.ndarray, rate_hz: float, tol: float = 0.10,
-                    min_contact_s: float = 0.1) -> list[tuple[float, bool]]:
-    """Per true contact: (re-convergence time in s, settled within the contact)."""
+def reconvergence_s(log: np.ndarray, rate_hz: float, tol: float = 0.10, min_contact_s: float = 0.1,
+                    horizon_s: float = 0.2) -> list[tuple[float, bool]]:
+    """Per true contact: (re-convergence time in s, settled within the horizon)."""
     out = []
     for a, b in contacts(log, rate_hz, min_contact_s):
+        b = min(b, a + int(round(horizon_s * rate_hz)))
         kt = log["true_stiffness_nm_per_rad"][a:b]
         ke = log["est_k"][a:b]
         bad = ~(np.abs(ke - kt) <= tol * np.abs(kt))
