@@ -51,7 +51,7 @@ class ExcitationConfig(StrictModel):
 class EstimatorConfig(StrictModel):
     # "paper": the fixed 0.1 s window of Section II-C; "contact": the same window restarted at
     # detected contact and release, M and D from the excitation band (hil.estimation.contact).
-    method: Literal["paper", "contact"] = "paper"
+    method: Literal["paper", "contact"] = "contact"
     window_s: float = Field(0.1, gt=0, le=10)
     # Smallest accepted pivot of the Jacobi-scaled normal matrix (1 = orthogonal regressors).
     min_relative_pivot: float = Field(1e-9, gt=0, lt=1)
@@ -63,7 +63,7 @@ class EstimatorConfig(StrictModel):
     min_samples_s: float = Field(0.002, gt=0, le=1)
     # contact method: M and D from the high-passed (excitation band) regressors, memory
     # md_memory_s, cut to md_carry_s at each detected contact; solved every md_every ticks
-    separate_md: bool = True
+    separate_md: bool = False
     highpass_hz: float = Field(20.0, gt=0, le=10000)
     md_memory_s: float = Field(0.5, gt=0, le=100)
     md_carry_s: float = Field(0.05, gt=0, le=100)
@@ -71,9 +71,9 @@ class EstimatorConfig(StrictModel):
     md_every: int = Field(10, ge=1, le=100000)
     md_skip_s: float = Field(0.02, ge=0, le=10)   # a contact's first transient stays out of the band sums
     # prior on the window's curvature term: C = 0 unless the window spans more than this
-    quad_ridge_rad: float = Field(0.01, gt=0, le=10)
+    quad_ridge_rad: float = Field(0.03, gt=0, le=10)
     # prior on the window's D (the band's D, else 0): free where x' varies by more than this
-    d_ridge_rad_s: float = Field(0.1, gt=0, le=1000)
+    d_ridge_rad_s: float = Field(0.03, gt=0, le=1000)
 
     def contact_settings(self) -> dict:
         """The keyword settings of hil.estimation.contact.init_contact (contact method only)."""

@@ -1,4 +1,9 @@
-"""Re-convergence of the impedance estimate after contact (issue 14), from a trial's log.
+"""Re-convergence of the impedance estimate after contact (issue 14), from a trial's log,
+and the study of docs/transitions.md: MRS replays of grasp-cycle demonstrations on every
+Table 2 sample, paper and contact estimator side by side.
+
+Run: .venv/bin/python -m hil.experiments.reconvergence [--estimators paper,contact]
+     [--cycles position,force] [--samples balloons,...] [--rate-hz 10000] [--duration-s 10]
 
 For every true contact (``true_in_contact`` rising edge, ground truth) that lasts at least
 ``min_contact_s``: the time from the true onset until the estimated K stays within ``tol``
@@ -9,7 +14,16 @@ whole horizon (the figure is then a lower bound, flagged ``settled`` False).
 
 from __future__ import annotations
 
+import argparse
+
 import numpy as np
+
+from hil.control.commands import GraspCycle, force_cycle_commands, position_cycle_command
+from hil.control.config import GainsConfig, load_gains
+from hil.control.method import Controller, ControlMode
+from hil.experiments.trial import run_direct
+from hil.sim.plant import SimulatedGripper, load_plant_config
+from hil.sim.samples import load_samples
 
 
 def contacts(log: np.ndarray, rate_hz: float, min_contact_s: float = 0.1) -> list[tuple[int, int]]:
@@ -36,3 +50,52 @@ def reconvergence_s(log: np.ndarray, rate_hz: float, tol: float = 0.10, min_cont
         else:
             out.append(((idx[-1] + 1) / rate_hz, True))
     return out
+
+
+def with_estimator(gains: GainsConfig, method: str, **settings) -> GainsConfig:
+    return gains.model_copy(update={"estimator": gains.estimator.model_copy(update={"method": method, **settings})})
+
+
+def cycle_replay_log(gains: GainsConfig, sample_name: str, cycle_kind: str, rate_hz: float = 10_000.0,
+                     duration_s: float = 10.0) -> np.ndarray:
+    """Record a grasp-cycle demonstration on the sample (position: POSITION control of the
+    cycle; force: FORCE_HANDOVER), replay it by MRS (excitation on) on the same sample; the
+    replay's log. Demonstration and replay run the estimator of ``gains``."""
+    cycle = GraspCycle()
+    pc = load_plant_config()
+    pc = pc.model_copy(update={"plant": pc.plant.model_copy(update=cycle.simulated_plant())})
+    s = load_samples()[sample_name]
+    if cycle_kind == "position":
+        ctrl = Controller(gains, rate_hz, ControlMode.POSITION,
+                          position_cmd_rad=position_cycle_command(rate_hz, duration_s, cycle))
+    else:
+        xf, f, intent = force_cycle_commands(rate_hz, duration_s, cycle)
+        ctrl = Controller(gains, rate_hz, ControlMode.FORCE_HANDOVER, position_cmd_rad=xf, force_cmd_nm=f,
+                          grasp_intent=intent)
+    demo = run_direct(ctrl, SimulatedGripper(pc, s, 1 / rate_hz, seed=1)).demonstration(cycle_kind)
+    return run_direct(Controller(gains, rate_hz, ControlMode.MRS, demo_a=demo),
+                      SimulatedGripper(pc, s, 1 / rate_hz, seed=3)).log
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("--estimators", default="paper,contact")
+    ap.add_argument("--cycles", default="position,force")
+    ap.add_argument("--samples", default=",".join(load_samples()))
+    ap.add_argument("--rate-hz", type=float, default=10_000.0)
+    ap.add_argument("--duration-s", type=float, default=10.0)
+    a = ap.parse_args()
+    print("| estimator | cycle | sample | contacts | median (ms) | worst (ms) | all settled |")
+    print("| --- | --- | --- | --- | --- | --- | --- |")
+    for method in a.estimators.split(","):
+        g = with_estimator(load_gains(), method)
+        for kind in a.cycles.split(","):
+            for name in a.samples.split(","):
+                rc = reconvergence_s(cycle_replay_log(g, name, kind, a.rate_hz, a.duration_s), a.rate_hz)
+                t_ms = np.array([r[0] for r in rc]) * 1e3
+                print(f"| {method} | {kind} | {name} | {len(rc)} | {np.median(t_ms):.1f} | {t_ms.max():.1f} | "
+                      f"{'yes' if all(r[1] for r in rc) else 'no'} |", flush=True)
+
+
+if __name__ == "__main__":
+    main()
