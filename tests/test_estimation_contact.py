@@ -6,11 +6,13 @@ from __future__ import annotations
 import math
 
 import numpy as np
+import pytest
 
 from hil.control.commands import GraspCycle, position_cycle_command
 from hil.control.config import load_gains
 from hil.control.method import Controller, ControlMode
 from hil.estimation.impedance import ImpedanceEstimator
+from hil.experiments.reconvergence import cycle_replay_log, reconvergence_s, with_estimator
 from hil.experiments.trial import run_direct
 from hil.sim.plant import SimulatedGripper, load_plant_config
 from hil.sim.samples import load_samples
@@ -76,3 +78,38 @@ def test_controller_reports_contact_flag_and_restarts_in_the_output_record():
     assert np.count_nonzero(np.diff(det.astype(int)) == 1) == 2
     # the detector agrees with the truth except within a few ms of each edge
     assert np.count_nonzero(det != true) < 4 * 0.01 * rate
+
+
+def _reconvergence_ms(method: str, sample: str, cycle: str) -> np.ndarray:
+    g = with_estimator(load_gains(), method)
+    rc = reconvergence_s(cycle_replay_log(g, sample, cycle), RATE_HZ)
+    assert all(settled for _, settled in rc)
+    return np.array([t for t, _ in rc]) * 1e3
+
+
+@pytest.mark.slow
+@pytest.mark.timeout(900)
+@pytest.mark.parametrize("sample", list(load_samples()))
+def test_position_cycle_reconverges_within_20_ms_median_40_ms_worst(sample):
+    """MRS replay of a position-cycle demonstration, every Table 2 sample: from the true contact
+    onset until K stays within 10% of the true tangent for the next 0.2 s. Measured
+    (python -m hil.experiments.reconvergence): median 10.0-12.8 ms, worst 18.5 ms (sponges);
+    the paper's window: median 90-153 ms."""
+    t_ms = _reconvergence_ms("contact", sample, "position")
+    assert len(t_ms) >= 1
+    assert np.median(t_ms) <= 20.0
+    assert t_ms.max() <= 40.0
+
+
+@pytest.mark.slow
+@pytest.mark.timeout(900)
+def test_paper_window_takes_about_100_ms_and_contact_beats_it_in_force_cycles():
+    """The baseline's figure (paper window: median 90 ms on position cycles of hard springs,
+    140 ms on force cycles of balloons) and the force cycle, where the contact estimator is
+    faster than the paper's but misses 20 ms (measured median 55 ms on balloons: the finger
+    stands still during the hand-over, so the window has little motion to fit)."""
+    assert 70.0 <= np.median(_reconvergence_ms("paper", "hard_springs", "position")) <= 130.0
+    paper = np.median(_reconvergence_ms("paper", "balloons", "force"))
+    contact = np.median(_reconvergence_ms("contact", "balloons", "force"))
+    assert paper >= 100.0
+    assert contact <= 0.6 * paper

@@ -7,7 +7,7 @@ Table 2's sponges, run for 1 s; the compiled loop below is the harness's (contro
 plant_step) except that it can feed the controller the true finger angle instead of the encoder's
 quantized one, which is the point of the study.
 
-Run: .venv/bin/python -m hil.experiments.estimator_study [--rows 3 --sample-seed 7]
+Run: .venv/bin/python -m hil.experiments.estimator_study [--rows 3 --sample-seed 7] [--estimator paper]
 """
 
 from __future__ import annotations
@@ -44,12 +44,17 @@ def _loop(n, plant, quantized, k_est, k_true, d_est, c, table, vel, acc, err, fb
         plant_step(plant, tau)
 
 
-def _scaled(g: GainsConfig, scale: float) -> GainsConfig:
-    return g.model_copy(update={"excitation": g.excitation.model_copy(update={"scale": scale})})
+def _scaled(g: GainsConfig, scale: float, method: str | None = None) -> GainsConfig:
+    g = g.model_copy(update={"excitation": g.excitation.model_copy(update={"scale": scale})})
+    if method is not None:
+        g = g.model_copy(update={"estimator": g.estimator.model_copy(update={"method": method})})
+    return g
 
 
-def errors(sample: Sample, experiment: str, scale: float, quantized: bool, rate_hz: float = 10_000.0) -> tuple:
-    g = _scaled(load_gains(), scale)
+def errors(sample: Sample, experiment: str, scale: float, quantized: bool, rate_hz: float = 10_000.0,
+           method: str | None = None) -> tuple:
+    """(K error, D error) 0.2 s into an MRS replay; ``method`` the estimator (default: configs/gains.toml's)."""
+    g = _scaled(load_gains(), scale, method)
     plant = load_plant_config()
     demo_sample = load_samples()["sponges"]
     if experiment == "position":
@@ -69,7 +74,7 @@ def errors(sample: Sample, experiment: str, scale: float, quantized: bool, rate_
     return float(k_est[i] / k_true[i] - 1.0), (float(d_est[i] / d - 1.0) if d > 0 else None)
 
 
-def study(rows: int = 3, sample_seed: int = 7) -> list[dict]:
+def study(rows: int = 3, sample_seed: int = 7, method: str | None = None) -> list[dict]:
     drawn = [s for r in draw_rows(rows, sample_seed) for s in r.values()]
     out = []
     for e in ("position", "force"):
@@ -77,9 +82,9 @@ def study(rows: int = 3, sample_seed: int = 7) -> list[dict]:
             rec = {"experiment": e, "k": s.stiffness_at_ref_nm_per_rad, "b": s.hardening_per_rad,
                    "d": s.damping_nms_per_rad, "cases": []}
             for scale, q in CASES:
-                ke, de = errors(s, e, scale, q)
+                ke, de = errors(s, e, scale, q, method=method)
                 rec["cases"].append({"scale": scale, "quantized": q, "k_error": ke, "d_error": de})
-            ke, _ = errors(s.model_copy(update={"damping_nms_per_rad": 0.0}), e, 0.001, True)
+            ke, _ = errors(s.model_copy(update={"damping_nms_per_rad": 0.0}), e, 0.001, True, method=method)
             rec["k_error_no_damping"] = ke
             out.append(rec)
             print(markdown_row(rec), flush=True)
@@ -103,9 +108,11 @@ def main() -> None:
     ap.add_argument("--rows", type=int, default=3)
     ap.add_argument("--sample-seed", type=int, default=7)
     ap.add_argument("--json", type=Path, default=None)
+    ap.add_argument("--estimator", choices=("paper", "contact"), default=None,
+                    help="estimator.method (default: configs/gains.toml's)")
     args = ap.parse_args()
     print(markdown_head(), flush=True)
-    res = study(args.rows, args.sample_seed)
+    res = study(args.rows, args.sample_seed, args.estimator)
     if args.json:
         args.json.write_text(json.dumps(res, indent=1))
 
