@@ -73,7 +73,7 @@ class EstimatorConfig(StrictModel):
     # prior on the window's curvature term: C = 0 unless the window spans more than this
     quad_ridge_rad: float = Field(0.03, gt=0, le=10)
     # prior on the window's D (the band's D, else 0): free where x' varies by more than this
-    d_ridge_rad_s: float = Field(0.03, gt=0, le=1000)
+    d_ridge_rad_s: float = Field(0.003, gt=0, le=1000)
 
     def contact_settings(self) -> dict:
         """The keyword settings of hil.estimation.contact.init_contact (contact method only)."""
