@@ -267,8 +267,10 @@ class Controller:
             ex.frequencies_hz, ex.scale, ex.window_s, period_s, enabled=mode.name.lower() in ex.modes
         )
         es = gains.estimator
-        self.estimator = EstimatorBuffers(g, es.window_s, period_s, es.min_relative_pivot, es.method,
-                                          **es.contact_settings())
+        contact = es.contact_settings()
+        if contact:  # the contact method models the RFOB's own pseudo-differentiation (hil.estimation.contact)
+            contact["rfob_inertia_kgm2"] = obs.nominal_inertia_kgm2 + obs.rfob_inertia_error_kgm2
+        self.estimator = EstimatorBuffers(g, es.window_s, period_s, es.min_relative_pivot, es.method, **contact)
         ad = gains.adaptation
         self.alpha = make_alpha(
             ad.den_min, ad.alpha_min, ad.alpha_max, method=ad.method, period_s=period_s,

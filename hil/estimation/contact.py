@@ -73,6 +73,8 @@ CONTACT_FIELDS = [
     ("md_skip", "i8"),           # window samples after a restart before the band sums take any
     ("quad_ridge4", "f8"),       # quad_ridge_rad ** 4
     ("d_ridge2", "f8"),          # d_ridge_rad_s ** 2
+    ("rfob_j", "f8"),            # the RFOB's inertia (kg m^2): its pseudo-differentiation term
+    ("zq", "f8"),                # Q(s) applied to x''_f
     ("x3", "f8"), ("x4", "f8"), ("qy", "f8"), ("qp0", "f8"), ("qp1", "f8"),  # window sums of x^3, x^4, x^2 y, ..
 ]
 
@@ -84,7 +86,7 @@ METHODS = {"paper": METHOD_PAPER, "contact": METHOD_CONTACT}
 def init_contact(r, method: str, period_s: float, *, contact_on_nm: float, contact_off_nm: float,
                  contact_off_s: float, min_samples_s: float, separate_md: bool, highpass_hz: float,
                  md_memory_s: float, md_carry_s: float, md_min_s: float, md_every: int, md_skip_s: float,
-                 quad_ridge_rad: float, d_ridge_rad_s: float) -> None:
+                 quad_ridge_rad: float, d_ridge_rad_s: float, rfob_inertia_kgm2: float = 0.0) -> None:
     """Write the contact settings into the estimator record ``r`` (one row)."""
     r["method"] = METHODS[method]
     r["contact_on_nm"] = contact_on_nm
@@ -101,6 +103,7 @@ def init_contact(r, method: str, period_s: float, *, contact_on_nm: float, conta
     r["md_skip"] = int(round(md_skip_s / period_s))
     r["quad_ridge4"] = quad_ridge_rad ** 4
     r["d_ridge2"] = d_ridge_rad_s ** 2
+    r["rfob_j"] = rfob_inertia_kgm2
 
 
 @njit(cache=True)
@@ -212,6 +215,11 @@ def _extra_sums(r, p0, p1, p2, y, sign):
 def contact_step(r, ring, normal, rhs, work, p0, p1, p2, y, force_nm):
     """The ``contact`` method, one filtered sample; returns the status (impedance's codes)."""
     r.restarted = 0
+    # The RFOB differentiates a pseudo-differentiated velocity (s Q x), so its output is not
+    # Q f but Q f + J s^2 Q x (1 - Q): after the estimator's own Q, J (1 - Q) x''_f. At an impact
+    # (jerk ~3e5 rad/s^3) that is 5% of the force; M, fixed here, cannot absorb it. Subtract it.
+    r.zq = r.a * r.zq + (1.0 - r.a) * p0
+    y = y - r.rfob_j * (p0 - r.zq)
     if detect_contact(r, force_nm):
         r.count = 0
         r.idx = 0
