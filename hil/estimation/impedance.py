@@ -25,13 +25,18 @@ import math
 import numpy as np
 from numba import njit
 
-N_PARAMS = 4  # M, D, K, H
+from hil.estimation.contact import CONTACT_FIELDS, METHOD_CONTACT, contact_step, init_contact
+from hil.estimation.window import (
+    N_PARAMS,
+    STATUS_ILL_CONDITIONED,
+    STATUS_NONFINITE_INPUT,
+    STATUS_NONFINITE_RESULT,
+    STATUS_OK,
+    STATUS_WARMING_UP,
+    solve_scaled_cholesky,
+    window_add,
+)
 
-STATUS_WARMING_UP = 0
-STATUS_OK = 1
-STATUS_ILL_CONDITIONED = 2
-STATUS_NONFINITE_INPUT = 3
-STATUS_NONFINITE_RESULT = 4
 STATUS_TEXT = {
     STATUS_WARMING_UP: "warming up: window not full yet",
     STATUS_OK: "ok",
@@ -59,14 +64,19 @@ ESTIMATOR_DTYPE = np.dtype(
         ("have_estimate", "i8"),
         ("status", "i8"),
         ("n_rejected", "i8"),
+        ("restarted", "i8"),  # 1 in the tick the contact method restarted its window
     ]
+    + CONTACT_FIELDS
 )
 
 
 class EstimatorBuffers:
     """The record plus its ring buffer and running sums (all preallocated)."""
 
-    def __init__(self, cutoff_rad_s: float, window_s: float, period_s: float, min_relative_pivot: float):
+    def __init__(self, cutoff_rad_s: float, window_s: float, period_s: float, min_relative_pivot: float,
+                 method: str = "paper", **contact):
+        """``method``: "paper" (the fixed window) or "contact" (hil.estimation.contact, whose
+        settings ``contact`` gives: see :func:`hil.estimation.contact.init_contact`)."""
         n = int(round(window_s / period_s))
         if n < 8:
             raise ValueError(f"estimator window {window_s} s holds only {n} samples at this rate")
@@ -76,65 +86,15 @@ class EstimatorBuffers:
         r["a"] = math.exp(-cutoff_rad_s * period_s)
         r["n_window"] = n
         r["min_pivot"] = min_relative_pivot
+        if method == "contact":
+            init_contact(r, method, period_s, **contact)
+        elif method != "paper" or contact:
+            raise ValueError(f"estimator method {method!r} with settings {sorted(contact)}")
         self.ring = np.zeros((n, N_PARAMS + 1))  # phi (4) and force
         self.normal = np.zeros((N_PARAMS, N_PARAMS))
         self.rhs = np.zeros(N_PARAMS)
-        self.work = np.zeros((N_PARAMS + 1, N_PARAMS + 1))  # scaled factor | rhs, plus a row for theta
-
-
-@njit(cache=True)
-def _refresh_sums(ring, count, normal, rhs):
-    normal[:, :] = 0.0
-    rhs[:] = 0.0
-    for s in range(count):
-        for i in range(N_PARAMS):
-            pi = ring[s, i]
-            rhs[i] += pi * ring[s, N_PARAMS]
-            for j in range(N_PARAMS):
-                normal[i, j] += pi * ring[s, j]
-
-
-@njit(cache=True)
-def _solve_scaled_cholesky(normal, rhs, work, min_pivot, out):
-    """Solve normal @ theta = rhs with Jacobi scaling; returns False if ill-conditioned."""
-    n = N_PARAMS
-    # scale: A_s = S A S, S = diag(1/sqrt(A_ii))
-    for i in range(n):
-        if not (normal[i, i] > 0.0):
-            return False
-    for i in range(n):
-        si = 1.0 / math.sqrt(normal[i, i])
-        work[i, n] = rhs[i] * si
-        for j in range(n):
-            work[i, j] = normal[i, j] * si / math.sqrt(normal[j, j])
-    # in-place Cholesky of the scaled matrix (lower triangle)
-    for j in range(n):
-        s = work[j, j]
-        for k in range(j):
-            s -= work[j, k] * work[j, k]
-        if s < min_pivot:
-            return False
-        ljj = math.sqrt(s)
-        work[j, j] = ljj
-        for i in range(j + 1, n):
-            t = work[i, j]
-            for k in range(j):
-                t -= work[i, k] * work[j, k]
-            work[i, j] = t / ljj
-    # forward then back substitution on the rhs column
-    for i in range(n):
-        t = work[i, n]
-        for k in range(i):
-            t -= work[i, k] * work[k, n]
-        work[i, n] = t / work[i, i]
-    for i in range(n - 1, -1, -1):
-        t = work[i, n]
-        for k in range(i + 1, n):
-            t -= work[k, i] * out[k]
-        out[i] = t / work[i, i]
-    for i in range(n):
-        out[i] /= math.sqrt(normal[i, i])
-    return True
+        # scaled factor | rhs, a row for theta; rows 5-9: the contact method's scratch system
+        self.work = np.zeros((2 * N_PARAMS + 2, N_PARAMS + 1))
 
 
 @njit(cache=True)
@@ -153,61 +113,11 @@ def estimator_step(e, ring, normal, rhs, work, position_rad, force_nm):
     p0 = g * g * (position_rad - 2.0 * r.y1 + r.y2)  # x''_f
     p1 = g * (r.y1 - r.y2)  # x'_f
     p2 = r.y2  # x_f
-    p3 = 1.0
     y = r.ff
-    n = r.n_window
-    idx = r.idx
-    if r.count >= n:  # remove the sample leaving the window
-        q0 = ring[idx, 0]
-        q1 = ring[idx, 1]
-        q2 = ring[idx, 2]
-        q3 = ring[idx, 3]
-        qy = ring[idx, 4]
-        normal[0, 0] -= q0 * q0
-        normal[0, 1] -= q0 * q1
-        normal[0, 2] -= q0 * q2
-        normal[0, 3] -= q0 * q3
-        normal[1, 1] -= q1 * q1
-        normal[1, 2] -= q1 * q2
-        normal[1, 3] -= q1 * q3
-        normal[2, 2] -= q2 * q2
-        normal[2, 3] -= q2 * q3
-        normal[3, 3] -= q3 * q3
-        rhs[0] -= q0 * qy
-        rhs[1] -= q1 * qy
-        rhs[2] -= q2 * qy
-        rhs[3] -= q3 * qy
-    else:
-        r.count += 1
-    ring[idx, 0] = p0
-    ring[idx, 1] = p1
-    ring[idx, 2] = p2
-    ring[idx, 3] = p3
-    ring[idx, 4] = y
-    normal[0, 0] += p0 * p0
-    normal[0, 1] += p0 * p1
-    normal[0, 2] += p0 * p2
-    normal[0, 3] += p0 * p3
-    normal[1, 1] += p1 * p1
-    normal[1, 2] += p1 * p2
-    normal[1, 3] += p1 * p3
-    normal[2, 2] += p2 * p2
-    normal[2, 3] += p2 * p3
-    normal[3, 3] += p3 * p3
-    rhs[0] += p0 * y
-    rhs[1] += p1 * y
-    rhs[2] += p2 * y
-    rhs[3] += p3 * y
-    r.idx = idx + 1 if idx + 1 < n else 0
-    r.since_refresh += 1
-    if r.since_refresh >= n:  # exact recompute: bounds round-off drift of the running sums
-        r.since_refresh = 0
-        _refresh_sums(ring, r.count, normal, rhs)
-    else:  # keep the lower triangle mirrored for the solver
-        for i in range(N_PARAMS):
-            for j in range(i):
-                normal[i, j] = normal[j, i]
-    if r.count < n:
+    if r.method == METHOD_CONTACT:
+        return contact_step(r, ring, normal, rhs, work, p0, p1, p2, y, force_nm)
+    window_add(r, ring, normal, rhs, p0, p1, p2, y)
+    if r.count < r.n_window:
         r.status = STATUS_WARMING_UP
         return r.status
     _solve_into_record(r, normal, rhs, work)
@@ -217,7 +127,7 @@ def estimator_step(e, ring, normal, rhs, work, position_rad, force_nm):
 @njit(cache=True)
 def _solve_into_record(r, normal, rhs, work):
     out = work[N_PARAMS]  # spare row of the preallocated work array: no allocation per tick
-    if not _solve_scaled_cholesky(normal, rhs, work, r.min_pivot, out):
+    if not solve_scaled_cholesky(normal, rhs, work, r.min_pivot, out):
         r.status = STATUS_ILL_CONDITIONED
         return False
     for i in range(N_PARAMS):
@@ -236,8 +146,9 @@ def _solve_into_record(r, normal, rhs, work):
 class ImpedanceEstimator:
     """Python handle: ``step(position_rad, rfob_force_nm)`` then read ``m, d, k, h, status``."""
 
-    def __init__(self, cutoff_rad_s: float, window_s: float, period_s: float, min_relative_pivot: float = 1e-9):
-        self.buf = EstimatorBuffers(cutoff_rad_s, window_s, period_s, min_relative_pivot)
+    def __init__(self, cutoff_rad_s: float, window_s: float, period_s: float, min_relative_pivot: float = 1e-9,
+                 method: str = "paper", **contact):
+        self.buf = EstimatorBuffers(cutoff_rad_s, window_s, period_s, min_relative_pivot, method, **contact)
 
     def step(self, position_rad: float, force_nm: float) -> int:
         b = self.buf

@@ -1,0 +1,310 @@
+"""The ``contact`` estimator's extra parts (``estimator.method = "contact"``, docs/control.md):
+contact detection from the RFOB force, and M, D from the excitation band.
+
+Contact detection. The RFOB force is what a bench measures of the object. Contact is
+declared when it rises above ``contact_on_nm`` and ended when it stays below
+``contact_off_nm`` for ``contact_off_ticks`` ticks (hysteresis, so the RFOB's noise in
+free space does not chatter). At either edge the sliding window of eq. (7) is emptied
+(hil.estimation.impedance restarts it), so no free-space sample is fitted with a contact
+one; the window then grows from the restart and is solved as soon as it holds
+``min_samples``.
+
+K is the tangent at the newest position. The samples harden (docs/transitions.md): across a
+window of a fast closing the tangent changes by 20-40 %, and a straight line through the
+window gives the secant at its middle, tens of ms late. So the window fits
+f - M x'' - D x' = K u + C u^2 + H_c with u = x - x_now (x_now the newest filtered position)
+and reports K = dK/du at u = 0 and H = H_c - K x_now, the paper's linear model eq. (7) as the
+tangent at the finger's position. The centred sums come from raw moment sums (x^0..x^4) kept
+beside the window's; a prior C = 0 with the weight of a ``quad_ridge_rad`` spread keeps C
+from fitting noise when the window barely moves.
+
+M and D from the excitation band. Over the 0.1 s window the slow grasp motion makes x'
+nearly a linear combination of x and the constant, so the window's least squares lets
+K and H absorb damping (bias about D x''/x'; tests/test_estimation_damping_leak.py).
+In the band of the multisine (eqs. 8-9, 50-100 Hz) x and x' are in quadrature and the
+slow motion, the hardening's curvature and H are absent. So the Q(s)^2-filtered
+regressors and force are high-passed (first order, ``highpass_hz``), and
+f_hp = M x''_hp + D x'_hp + K x_hp is fitted by exponentially forgetting least squares
+(memory ``md_memory_s``) over the ticks in detected contact only. At a detected contact
+the memory is cut to ``md_carry_s`` (old data discounted, not thrown away: the next grasp
+is usually the same object). The window's fit then solves for K and H with M and D fixed
+(the partitioned normal equations: an exact sub-solve of the same running sums).
+"""
+
+from __future__ import annotations
+
+import math
+
+from numba import njit
+
+from hil.estimation.window import (
+    STATUS_ILL_CONDITIONED,
+    STATUS_NONFINITE_RESULT,
+    STATUS_OK,
+    STATUS_WARMING_UP,
+    solve_scaled_cholesky,
+    window_add,
+)
+
+CONTACT_FIELDS = [
+    ("method", "i8"),            # 0 paper, 1 contact
+    ("contact_on_nm", "f8"),
+    ("contact_off_nm", "f8"),
+    ("contact_off_ticks", "i8"),
+    ("in_contact", "i8"),        # the detector's state
+    ("below_ticks", "i8"),
+    ("restarts", "i8"),          # window restarts so far (contact and release edges)
+    ("min_samples", "i8"),
+    ("separate_md", "i8"),       # 1: M, D from the excitation band; 0: all four from the window
+    ("hp_a", "f8"),              # high-pass coefficient
+    ("hu0", "f8"), ("hu1", "f8"), ("hu2", "f8"), ("huy", "f8"),   # last inputs
+    ("hh0", "f8"), ("hh1", "f8"), ("hh2", "f8"), ("hhy", "f8"),   # high-passed outputs
+    ("s00", "f8"), ("s01", "f8"), ("s02", "f8"), ("s11", "f8"), ("s12", "f8"), ("s22", "f8"),
+    ("t0", "f8"), ("t1", "f8"), ("t2", "f8"),
+    ("md_n", "f8"),              # effective sample count of the band sums
+    ("md_nmax", "f8"),
+    ("md_ncarry", "f8"),
+    ("md_nmin", "f8"),
+    ("md_m", "f8"),
+    ("md_d", "f8"),
+    ("md_ok", "i8"),
+    ("md_every", "i8"),
+    ("md_tick", "i8"),
+    ("md_skip", "i8"),           # window samples after a restart before the band sums take any
+    ("quad_ridge4", "f8"),       # quad_ridge_rad ** 4
+    ("d_ridge2", "f8"),          # d_ridge_rad_s ** 2
+    ("rfob_j", "f8"),            # the RFOB's inertia (kg m^2): its pseudo-differentiation term
+    ("zq", "f8"),                # Q(s) applied to x''_f
+    ("x3", "f8"), ("x4", "f8"), ("qy", "f8"), ("qp0", "f8"), ("qp1", "f8"),  # window sums of x^3, x^4, x^2 y, ..
+]
+
+METHOD_PAPER = 0
+METHOD_CONTACT = 1
+METHODS = {"paper": METHOD_PAPER, "contact": METHOD_CONTACT}
+
+
+def init_contact(r, method: str, period_s: float, *, contact_on_nm: float, contact_off_nm: float,
+                 contact_off_s: float, min_samples_s: float, separate_md: bool, highpass_hz: float,
+                 md_memory_s: float, md_carry_s: float, md_min_s: float, md_every: int, md_skip_s: float,
+                 quad_ridge_rad: float, d_ridge_rad_s: float, rfob_inertia_kgm2: float = 0.0) -> None:
+    """Write the contact settings into the estimator record ``r`` (one row)."""
+    r["method"] = METHODS[method]
+    r["contact_on_nm"] = contact_on_nm
+    r["contact_off_nm"] = contact_off_nm
+    r["contact_off_ticks"] = max(1, int(round(contact_off_s / period_s)))
+    r["min_samples"] = max(4, int(round(min_samples_s / period_s)))
+    r["separate_md"] = 1 if separate_md else 0
+    wc = 2.0 * math.pi * highpass_hz
+    r["hp_a"] = 1.0 / (1.0 + wc * period_s)   # backward-Euler first-order high-pass
+    r["md_nmax"] = max(1.0, md_memory_s / period_s)
+    r["md_ncarry"] = max(1.0, md_carry_s / period_s)
+    r["md_nmin"] = max(1.0, md_min_s / period_s)
+    r["md_every"] = max(1, int(md_every))
+    r["md_skip"] = int(round(md_skip_s / period_s))
+    r["quad_ridge4"] = quad_ridge_rad ** 4
+    r["d_ridge2"] = d_ridge_rad_s ** 2
+    r["rfob_j"] = rfob_inertia_kgm2
+
+
+@njit(cache=True)
+def detect_contact(r, force_nm):
+    """Update the detector with the RFOB force; returns 1 on a contact or release edge."""
+    if r.in_contact == 0:
+        if force_nm > r.contact_on_nm:
+            r.in_contact = 1
+            r.below_ticks = 0
+            return 1
+        return 0
+    if force_nm < r.contact_off_nm:
+        r.below_ticks += 1
+        if r.below_ticks >= r.contact_off_ticks:
+            r.in_contact = 0
+            r.below_ticks = 0
+            return 1
+    else:
+        r.below_ticks = 0
+    return 0
+
+
+@njit(cache=True)
+def band_update(r, p0, p1, p2, y):
+    """High-pass the filtered regressors; in contact, add them to the M, D, K band sums and
+    re-solve every ``md_every`` ticks."""
+    a = r.hp_a
+    h0 = a * (r.hh0 + p0 - r.hu0)
+    h1 = a * (r.hh1 + p1 - r.hu1)
+    h2 = a * (r.hh2 + p2 - r.hu2)
+    hy = a * (r.hhy + y - r.huy)
+    r.hu0, r.hu1, r.hu2, r.huy = p0, p1, p2, y
+    r.hh0, r.hh1, r.hh2, r.hhy = h0, h1, h2, hy
+    if r.in_contact == 0 or r.count < r.md_skip:  # free space, or the contact's first transient
+        return
+    n = r.md_n + 1.0
+    if n > r.md_nmax:
+        n = r.md_nmax
+    r.md_n = n
+    w = 1.0 / n
+    v = 1.0 - w
+    r.s00 = v * r.s00 + w * h0 * h0
+    r.s01 = v * r.s01 + w * h0 * h1
+    r.s02 = v * r.s02 + w * h0 * h2
+    r.s11 = v * r.s11 + w * h1 * h1
+    r.s12 = v * r.s12 + w * h1 * h2
+    r.s22 = v * r.s22 + w * h2 * h2
+    r.t0 = v * r.t0 + w * h0 * hy
+    r.t1 = v * r.t1 + w * h1 * hy
+    r.t2 = v * r.t2 + w * h2 * hy
+    r.md_tick += 1
+    if r.md_tick < r.md_every or n < r.md_nmin:
+        return
+    r.md_tick = 0
+    _solve_band(r)
+
+
+@njit(cache=True)
+def solve3(s00, s01, s02, s11, s12, s22, t0, t1, t2, min_pivot):
+    """Symmetric 3x3 solve, Jacobi-scaled, by Cramer's rule; ok False if ill-conditioned."""
+    if not (s00 > 0.0 and s11 > 0.0 and s22 > 0.0):
+        return False, 0.0, 0.0, 0.0
+    i0 = 1.0 / math.sqrt(s00)
+    i1 = 1.0 / math.sqrt(s11)
+    i2 = 1.0 / math.sqrt(s22)
+    a01 = s01 * i0 * i1
+    a02 = s02 * i0 * i2
+    a12 = s12 * i1 * i2
+    b0 = t0 * i0
+    b1 = t1 * i1
+    b2 = t2 * i2
+    det = 1.0 + 2.0 * a01 * a02 * a12 - a01 * a01 - a02 * a02 - a12 * a12
+    if not (det > min_pivot):
+        return False, 0.0, 0.0, 0.0
+    x0 = (b0 * (1.0 - a12 * a12) - a01 * (b1 - a12 * b2) + a02 * (b1 * a12 - b2)) / det
+    x1 = ((b1 - a12 * b2) - b0 * (a01 - a12 * a02) + a02 * (a01 * b2 - a02 * b1)) / det
+    x2 = ((b2 - a12 * b1) - a01 * (a01 * b2 - a02 * b1) + b0 * (a01 * a12 - a02)) / det
+    return True, x0 * i0, x1 * i1, x2 * i2
+
+
+@njit(cache=True)
+def _solve_band(r):
+    """(M, D, K_band) from the band sums; keeps M, D on failure."""
+    ok, m, d, _ = solve3(r.s00, r.s01, r.s02, r.s11, r.s12, r.s22, r.t0, r.t1, r.t2, 1e-9)
+    if ok and math.isfinite(m) and math.isfinite(d):
+        r.md_m = m
+        r.md_d = d
+        r.md_ok = 1
+
+
+@njit(cache=True)
+def discount_band(r):
+    """At a detected contact: keep at most ``md_ncarry`` samples' worth of the band sums."""
+    if r.md_n > r.md_ncarry:
+        r.md_n = r.md_ncarry
+
+
+@njit(cache=True)
+def _extra_sums(r, p0, p1, p2, y, sign):
+    q = p2 * p2
+    r.x3 += sign * q * p2
+    r.x4 += sign * q * q
+    r.qy += sign * q * y
+    r.qp0 += sign * q * p0
+    r.qp1 += sign * q * p1
+
+
+@njit(cache=True)
+def contact_step(r, ring, normal, rhs, work, p0, p1, p2, y, force_nm):
+    """The ``contact`` method, one filtered sample; returns the status (impedance's codes)."""
+    r.restarted = 0
+    # The RFOB differentiates a pseudo-differentiated velocity (s Q x), so its output is not
+    # Q f but Q f + J s^2 Q x (1 - Q): after the estimator's own Q, J (1 - Q) x''_f. At an impact
+    # (jerk ~3e5 rad/s^3) that is 5% of the force; M, fixed here, cannot absorb it. Subtract it.
+    r.zq = r.a * r.zq + (1.0 - r.a) * p0
+    y = y - r.rfob_j * (p0 - r.zq)
+    if detect_contact(r, force_nm):
+        r.count = 0
+        r.idx = 0
+        r.since_refresh = 0
+        normal[:, :] = 0.0
+        rhs[:] = 0.0
+        r.x3 = r.x4 = r.qy = r.qp0 = r.qp1 = 0.0
+        r.restarts += 1
+        r.restarted = 1
+        if r.in_contact == 1:
+            discount_band(r)
+    if r.separate_md == 1:
+        band_update(r, p0, p1, p2, y)
+    if r.count >= r.n_window:  # the sample leaving the window leaves the extra sums too
+        i = r.idx
+        _extra_sums(r, ring[i, 0], ring[i, 1], ring[i, 2], ring[i, 4], -1.0)
+    _extra_sums(r, p0, p1, p2, y, 1.0)
+    window_add(r, ring, normal, rhs, p0, p1, p2, y)
+    if r.since_refresh == 0:  # window_add recomputed its sums exactly: so do the extra ones
+        r.x3 = r.x4 = r.qy = r.qp0 = r.qp1 = 0.0
+        for i in range(r.count):
+            _extra_sums(r, ring[i, 0], ring[i, 1], ring[i, 2], ring[i, 4], 1.0)
+    if r.count < r.min_samples:
+        r.status = STATUS_WARMING_UP
+        return r.status
+    # M from the excitation band where it has it, else none; D's prior likewise
+    m = 0.0
+    d = 0.0
+    if r.separate_md == 1 and r.in_contact == 1 and r.md_ok == 1:
+        m = r.md_m
+        d = r.md_d
+    return _solve_tangent(r, normal, rhs, work, m, d, p2)
+
+
+@njit(cache=True)
+def _solve_tangent(r, normal, rhs, work, m, d0, x0):
+    """D, K (tangent at x0), C, H of the window with M given: the centred quadratic fit with
+    priors D = d0 and C = 0 (ridge). Scratch: rows 5-9 of ``work``."""
+    s0 = normal[3, 3]
+    s1 = normal[2, 3]
+    s2 = normal[2, 2]
+    s3 = r.x3
+    s4 = r.x4
+    y0 = rhs[3] - m * normal[0, 3]
+    y1 = rhs[2] - m * normal[0, 2]
+    y2 = r.qy - m * r.qp0
+    c = -x0
+    u1 = s1 + c * s0
+    u2 = s2 + c * (2.0 * s1 + c * s0)
+    u3 = s3 + c * (3.0 * s2 + c * (3.0 * s1 + c * s0))
+    u4 = s4 + c * (4.0 * s3 + c * (6.0 * s2 + c * (4.0 * s1 + c * s0)))
+    a = work[5:9, 0:4]
+    b = work[9, 0:4]
+    lam_d = s0 * r.d_ridge2
+    a[0, 0] = normal[1, 1] + lam_d
+    a[0, 1] = normal[1, 2] + c * normal[1, 3]
+    a[0, 2] = r.qp1 + c * (2.0 * normal[1, 2] + c * normal[1, 3])
+    a[0, 3] = normal[1, 3]
+    a[1, 1] = u2
+    a[1, 2] = u3
+    a[1, 3] = u1
+    a[2, 2] = u4 + s0 * r.quad_ridge4
+    a[2, 3] = u2
+    a[3, 3] = s0
+    for i in range(4):
+        for j in range(i):
+            a[i, j] = a[j, i]
+    b[0] = rhs[1] - m * normal[0, 1] + lam_d * d0
+    b[1] = y1 + c * y0
+    b[2] = y2 + c * (2.0 * y1 + c * y0)
+    b[3] = y0
+    out = work[4]
+    if not solve_scaled_cholesky(a, b, work, r.min_pivot, out):
+        r.status = STATUS_ILL_CONDITIONED  # keep the last estimate
+        return r.status
+    d = out[0]
+    k = out[1]
+    h = out[3] - k * x0
+    if not (math.isfinite(k) and math.isfinite(h) and math.isfinite(d)):
+        r.status = STATUS_NONFINITE_RESULT
+        return r.status
+    r.m = m
+    r.d = d
+    r.k = k
+    r.h = h
+    r.have_estimate = 1
+    r.status = STATUS_OK
+    return r.status
