@@ -95,9 +95,11 @@ class AdaptationConfig(StrictModel):
     window_s: float = Field(0.002, gt=0, le=1)          # least-squares window (exponential)
     max_rate_per_ms: float = Field(0.2, gt=0, le=1000)  # |delta alpha_A| per millisecond
     prior_alpha: float = Field(1.0, ge=-1000, le=1000)  # where alpha_A goes when den says nothing
-    # robust rule: the blend's residual against C's estimated impedance goes into the command the
-    # demonstrations disagree on ("auto": force for position demonstrations, position for force
-    # ones), above contact_floor_nm of demonstrated force (below it: free space, none).
+    # robust rule: the blend's residual against C's estimated impedance goes into a command:
+    # "force" (the force command: for position demonstrations, which agree on x), "position"
+    # (for force ones), "off"; "auto": "force" for position demonstrations, "off" for force ones
+    # (measured, docs/control.md). Weighted by contact: none while either demonstration presses
+    # with less than contact_floor_nm, all of it from twice that.
     complete: Literal["auto", "force", "position", "off"] = "auto"
     contact_floor_nm: float = Field(0.05, gt=0, le=100)
     # robust rule, out of contact: the blended commands close into the demonstrations' envelope

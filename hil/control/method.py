@@ -299,7 +299,12 @@ class Controller:
             return COMPLETE_OFF
         if setting == "force" or (setting == "auto" and demo_a.mode == "position"):
             return COMPLETE_FORCE
-        return COMPLETE_POSITION
+        if setting == "position":
+            return COMPLETE_POSITION
+        # auto, force demonstrations: none. Measured (docs/control.md): completing their position
+        # command costs a point on Table 2 (-89.4% against -90.4%) and 5 points of the
+        # randomized 10th percentile; their blended force is eq. (20) either way.
+        return COMPLETE_OFF
 
     @staticmethod
     def _build_table(mode, rate_hz, position_cmd_rad, force_cmd_nm, demo_a, demo_b, grasp_intent) -> np.ndarray:
