@@ -28,16 +28,34 @@ to the other in one tick (docs/control.md).
    against the forces (|den| << den_rel_min F) alpha_A goes smoothly to the
    prior instead of jumping to a clamp, and where |den| >> den_rel_min F it is
    the paper's num / den (averaged over a window much shorter than the motion);
-2. a rate limit: alpha_A moves by at most ``max_rate_per_ms`` per millisecond
+2. out of contact, no fit: with w = contact_weight of the smaller demonstrated
+   force (0 below ``contact_floor_nm``, 1 from twice it) the target is
+   w alpha_ls + (1 - w) clip(alpha_A, 0, 1): unless both demonstrations press,
+   alpha_A holds and moves only into [0, 1] (C's impedance says nothing about
+   how to weigh two free-space motions);
+3. a rate limit: alpha_A moves by at most ``max_rate_per_ms`` per millisecond
    (from 1 at the end of the warm-up too);
-3. admissibility: alpha_A is kept inside the interval where the blended position
+4. admissibility: alpha_A is kept inside the interval where the blended position
    x_B + alpha (x_A - x_B) lies in [position_min_rad, position_max_rad] (the
    safety range), intersected with [alpha_min, alpha_max]. Admissibility wins
-   over the rate limit when both cannot hold (the interval itself moved). A
-   grasp never pulls: the controller clips the blended force command at 0
-   (hil.control.method) rather than bending alpha_A to it, because near first
-   contact f_A - f_B is of the size of the noise and a bound -f_B / (f_A - f_B)
-   would throw alpha_A about.
+   over the rate limit when both cannot hold (the interval itself moved).
+
+Then :func:`blend_commands` forms the commands of eqs. (10)-(11) and
+
+5. completes them with C's estimated impedance (``complete``): the residual
+   r = num - alpha_A den = Z_C(x_C) - f_C, averaged over ``window_s`` and
+   weighted by w, goes into the force command (COMPLETE_FORCE, position
+   demonstrations) or the position command (COMPLETE_POSITION, r / k, bounded by
+   the demonstrations' spread). Where alpha_A solves eq. (13) r = 0; where no
+   weight can (den near 0 where A and B press alike, a clamp, the rate limit)
+   the commands still agree with C instead of carrying A's and B's force into a
+   sample that presses far less (docs/control.md, "Why far extrapolation tripped");
+6. out of contact (the demonstrations and C's measured force) draws them into
+   the demonstrations' envelope [min(x_A, x_B), max(x_A, x_B)] and the same for
+   f, closing over ``release_s`` and opening at once; a grasp never pulls: the
+   force command is clipped at 0 rather than bending alpha_A to it, because near
+   first contact f_A - f_B is of the size of the noise and a bound
+   -f_B / (f_A - f_B) would throw alpha_A about.
 
 ``fallback`` says which of these decided the tick (FALLBACK_*); the experiment
 harness counts them per trial.
