@@ -11,7 +11,6 @@ import pytest
 
 from hil.experiments import randomized as rz
 from hil.experiments.press import position_scale
-from hil.safety.config import LimitsConfig
 from hil.sim.samples import load_samples
 from tools.main import main
 
@@ -36,7 +35,7 @@ def test_draws_are_reproducible_and_inside_the_ranges():
                 assert s.hardening_per_rad < s.stiffness_at_ref_nm_per_rad / s.reference_force_nm
         # the position experiment presses the row's stiffest sample with at most 8.4 N m
         # (70% of configs/safety.toml's 12 N m; hil.experiments.press)
-        scale = position_scale(row, LimitsConfig(force_limit_nm=12.0))
+        scale = position_scale(row)
         peak = scale * 4 * math.pi / 9
         pos = [s for s in row.values() if s.position_number]
         assert max(s.spring_force_nm(peak) for s in pos) <= 8.4 * (1 + 1e-9)

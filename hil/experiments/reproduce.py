@@ -57,7 +57,7 @@ from hil.experiments.patterns import (
     resolve_pattern,
     row_notes,
 )
-from hil.experiments.press import POSITION_PEAK_RAD, PRESS_FORCE_FRACTION, position_scale
+from hil.experiments.press import POSITION_PEAK_RAD, PRESS_FORCE_NM, position_scale
 from hil.experiments.results import STAT_FIELDS, Results, TrialRecord, summarize
 from hil.experiments.trial import TrialResult, rmse, run_direct
 from hil.safety.config import LimitsConfig, load_safety_config
@@ -164,11 +164,10 @@ def plan(config: ReproduceConfig) -> Plan:
 
     resolved = [resolve_pattern(p, samples, e, samples_path) for e in config.experiments for p in config.patterns]
     notes = [n for e in config.experiments for n in row_notes(samples, e, samples_path)]
-    scale = position_scale(samples, limits)
+    scale = position_scale(samples)
     if "position" in config.experiments and scale < 1.0:
         notes.append(f"position: eq. (19) scaled by {scale:.3f} (peak {scale * POSITION_PEAK_RAD:.3f} rad) so that "
-                     f"the row's stiffest sample presses at most {PRESS_FORCE_FRACTION:.0%} of the "
-                     f"{limits.force_limit_nm:g} N m force limit (hil.experiments.press)")
+                     f"the row's stiffest sample presses at most {PRESS_FORCE_NM:g} N m (hil.experiments.press)")
     keep = set(config.keep_logs)
     for e, pn, sn, m in config.keep_logs:  # in the given order, so the first bad one is named
         rp = next((r for r in resolved if r.experiment == e and r.pattern.number == pn), None)
@@ -213,7 +212,7 @@ def _init_worker(gains: GainsConfig, plant_cfg: MotorFile, samples: dict[str, Sa
         gains=gains, plant=plant_cfg, samples=samples, rate_hz=rate_hz, limits=limits,
         commands={
             # scaled for rows too stiff for eq. (19)'s full depth (hil.experiments.press)
-            "position": position_scale(samples, limits) * paper_position_command(rate_hz, duration_s),
+            "position": position_scale(samples) * paper_position_command(rate_hz, duration_s),
             "force": paper_force_command(rate_hz, duration_s),
         },
     )
