@@ -27,6 +27,12 @@ from hil.errors import UsageError
 from hil.sim.samples import Sample, experiment_samples
 
 EXPERIMENTS = ("position", "force")
+# Grasp cycles that let go of the object (issue 14, hil.experiments.cycles): each runs the four
+# patterns on the row of the experiment it is built on (ROW_OF) and is judged on that quantity.
+CYCLE_EXPERIMENTS = ("position-cycle", "force-cycle", "object-swap")
+ALL_EXPERIMENTS = EXPERIMENTS + CYCLE_EXPERIMENTS
+ROW_OF = {"position": "position", "force": "force", "position-cycle": "position", "force-cycle": "force",
+          "object-swap": "position"}
 METHODS = ("mrs-a", "mrs-b", "proposed")
 # The patterns are defined on a row of six samples numbered 1-6 (Section III-D).
 ROW_NUMBERS = (1, 2, 3, 4, 5, 6)
@@ -53,13 +59,22 @@ def _choices(values) -> str:
 
 
 def parse_experiments(text: str) -> tuple[str, ...]:
-    """'position', 'force' or 'all' -> the experiments to run."""
+    """'position', 'force', 'all' (the paper's two) or a comma list that may also name the grasp-cycle
+    experiments ('position-cycle', 'force-cycle', 'object-swap') -> the experiments to run."""
     t = text.strip().lower()
     if t == "all":
         return EXPERIMENTS
-    if t not in EXPERIMENTS:
-        raise UsageError(f"unknown experiment {text!r}: choose from {_choices(EXPERIMENTS)}, all")
-    return (t,)
+    out: list[str] = []
+    for item in (s.strip() for s in t.split(",")):
+        if not item:
+            continue
+        if item not in ALL_EXPERIMENTS:
+            raise UsageError(f"unknown experiment {item!r}: choose from {_choices(ALL_EXPERIMENTS)}, all")
+        if item not in out:
+            out.append(item)
+    if not out:
+        raise UsageError(f"no experiment in {text!r}: choose from {_choices(ALL_EXPERIMENTS)}, all")
+    return tuple(e for e in ALL_EXPERIMENTS if e in out)
 
 
 def parse_pattern(text: str | int) -> Pattern:

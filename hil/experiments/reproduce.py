@@ -44,20 +44,24 @@ from pathlib import Path
 import numpy as np
 
 from hil.adaptation.demonstration import Demonstration
-from hil.control.commands import paper_force_command, paper_position_command
+from hil.control.commands import GraspCycle, paper_force_command, paper_position_command
 from hil.control.config import GainsConfig, load_gains
 from hil.control.method import Controller, ControlMode
 from hil.errors import UsageError
+from hil.experiments import cycles
 from hil.experiments.patterns import (
+    ALL_EXPERIMENTS,
+    CYCLE_EXPERIMENTS,
     EXPERIMENTS,
     METHODS,
     PATTERNS,
+    ROW_OF,
     Pattern,
     PatternSamples,
     resolve_pattern,
     row_notes,
 )
-from hil.experiments.results import STAT_FIELDS, Results, TrialRecord, summarize
+from hil.experiments.results import STAT_FIELDS, TRANSITION_FIELDS, Results, TrialRecord, summarize
 from hil.experiments.trial import TrialResult, rmse, run_direct
 from hil.safety.config import LimitsConfig, load_safety_config
 from hil.sim.plant import MotorFile, SimulatedGripper, load_plant_config
@@ -70,7 +74,7 @@ _METHOD_INDEX = {"mrs-a": 1, "mrs-b": 2, "proposed": 3}
 
 def trial_seed(base_seed: int, experiment: str, repeat: int, pattern: int, sample_number: int, method: str) -> int:
     """The documented noise seed of one trial (module docstring); method 'demo' for a demonstration."""
-    e = EXPERIMENTS.index(experiment)
+    e = ALL_EXPERIMENTS.index(experiment)   # 0 position, 1 force, 2-4 the grasp-cycle experiments
     m = 0 if method == "demo" else _METHOD_INDEX[method]
     return base_seed * 10**8 + ((((e * 1000 + repeat) * 10 + pattern) * 100 + sample_number) * 10 + m)
 
@@ -88,6 +92,7 @@ class ReproduceConfig:
     repeats: int = 1
     seed: int = 0
     jobs: int = 0                       # 0: os.cpu_count()
+    estimator: str | None = None        # None: configs/gains.toml's estimator.method; else overrides it
     # (experiment, pattern, sample number, method) whose full log is kept (time-series figure)
     keep_logs: tuple[tuple[str, int, int, str], ...] = ()
 
@@ -117,6 +122,7 @@ class ReplayTask:
     demo_b: tuple[str, int, int] | None   # the proposed method only
     seed: int
     keep_log: bool = False
+    swaps: tuple[tuple[float, str], ...] = ()   # object-swap: ((plant time s, sample), ...), first at 0
 
 
 @dataclass
@@ -142,8 +148,8 @@ def plan(config: ReproduceConfig) -> Plan:
     if not config.experiments:
         raise UsageError("no experiment selected")
     for e in config.experiments:
-        if e not in EXPERIMENTS:
-            raise UsageError(f"unknown experiment {e!r}: choose from {', '.join(EXPERIMENTS)}")
+        if e not in ALL_EXPERIMENTS:
+            raise UsageError(f"unknown experiment {e!r}: choose from {', '.join(ALL_EXPERIMENTS)}")
     if not config.patterns:
         raise UsageError("no pattern selected")
     if not 1 <= config.repeats <= MAX_REPEATS:
@@ -156,13 +162,23 @@ def plan(config: ReproduceConfig) -> Plan:
         raise UsageError(f"jobs {config.jobs}: must be >= 1 (or 0 for one per CPU)")
     samples_path = Path(config.samples_path) if config.samples_path else DEFAULT_SAMPLES_PATH
     samples = load_samples(samples_path)
-    gains = load_gains(config.gains_path)
+    gains = with_estimator(load_gains(config.gains_path), config.estimator)
     gains.check_rate(config.rate_hz)
     plant_cfg = load_plant_config(config.motor_path)
     limits = load_safety_config(config.safety_path).limits
+    if any(e in CYCLE_EXPERIMENTS for e in config.experiments):
+        cycles.check_cycle_rate(config.rate_hz, GraspCycle())
+    if "object-swap" in config.experiments:
+        for name in cycles.layered_samples():
+            if name in samples:
+                raise UsageError(f"{samples_path} has a sample {name!r}: object-swap adds its own layered "
+                                 f"object of that name ({cycles.CHANGING_SAMPLES_PATH})")
+        samples = {**samples, **cycles.layered_samples()}
 
-    resolved = [resolve_pattern(p, samples, e, samples_path) for e in config.experiments for p in config.patterns]
-    notes = [n for e in config.experiments for n in row_notes(samples, e, samples_path)]
+    resolved = [replace(resolve_pattern(p, samples, ROW_OF[e], samples_path), experiment=e)
+                for e in config.experiments for p in config.patterns]
+    rows = dict.fromkeys(ROW_OF[e] for e in config.experiments)
+    notes = [n for e in rows for n in row_notes(samples, e, samples_path)]
     keep = set(config.keep_logs)
     for e, pn, sn, m in config.keep_logs:  # in the given order, so the first bad one is named
         rp = next((r for r in resolved if r.experiment == e and r.pattern.number == pn), None)
@@ -170,7 +186,7 @@ def plan(config: ReproduceConfig) -> Plan:
             raise UsageError(f"trial {pn}:{sn}:{m}: pattern {pn} of the {e} experiment is not selected")
         if m not in METHODS:
             raise UsageError(f"unknown method {m!r}: choose from {', '.join(METHODS)}")
-        if sn not in rp.c:
+        if sn not in _c_numbers(rp):
             raise UsageError(
                 f"trial {pn}:{sn}:{m}: sample {sn} is not replayed on in pattern {pn} of the {e} "
                 f"experiment (its samples C are {', '.join(str(n) for n in rp.c)})"
@@ -181,19 +197,43 @@ def plan(config: ReproduceConfig) -> Plan:
     for r in range(config.repeats):
         for rp in resolved:
             e, pat = rp.experiment, rp.pattern
+            de = cycles.demo_experiment(e)   # object-swap replays the position-cycle demonstrations
             for num, name in ((pat.sample_a, rp.a), (pat.sample_b, rp.b)):
-                d = DemoTask(e, r, num, name, trial_seed(config.seed, e, r, 0, num, "demo"))
+                d = DemoTask(de, r, num, name, trial_seed(config.seed, de, r, 0, num, "demo"))
                 demos.setdefault(d.key, d)
-            ka, kb = (e, r, pat.sample_a), (e, r, pat.sample_b)
-            for num, name in rp.c.items():
+            ka, kb = (de, r, pat.sample_a), (de, r, pat.sample_b)
+            targets = ([(num, name, ()) for num, name in rp.c.items()] if e != "object-swap"
+                       else cycles.swap_trials(rp, GraspCycle()))
+            for num, name, swaps in targets:
                 for method, da, db in (("mrs-a", ka, None), ("mrs-b", kb, None), ("proposed", ka, kb)):
                     replays.append(ReplayTask(
                         e, r, pat.number, num, name, method, da, db,
                         trial_seed(config.seed, e, r, pat.number, num, method),
-                        keep_log=r == 0 and (e, pat.number, num, method) in keep,
+                        keep_log=r == 0 and (e, pat.number, num, method) in keep, swaps=swaps,
                     ))
     return Plan(config, samples_path, samples, gains, plant_cfg, limits, resolved, list(demos.values()), replays,
                 notes)
+
+
+def with_estimator(gains: GainsConfig, method: str | None) -> GainsConfig:
+    """``gains`` with estimator.method set to ``method`` (None: unchanged), validated."""
+    if method is None:
+        return gains
+    if "method" not in type(gains.estimator).model_fields:
+        raise UsageError(f"estimator {method!r}: this build has only the paper's estimator")
+    est = type(gains.estimator).model_validate({**gains.estimator.model_dump(), "method": method})
+    return gains.model_copy(update={"estimator": est})
+
+
+def estimator_name(gains: GainsConfig) -> str:
+    return str(getattr(gains.estimator, "method", "paper"))
+
+
+def _c_numbers(rp: PatternSamples) -> list[int]:
+    """The numbers a replay target of this pattern goes by (object-swap: its sequences)."""
+    if rp.experiment == "object-swap":
+        return [num for num, _, _ in cycles.swap_trials(rp, GraspCycle())]
+    return list(rp.c)
 
 
 # --- worker side: state set once per process, tasks carry only names, seeds and arrays ---
@@ -203,13 +243,25 @@ _CTX: dict = {}
 
 def _init_worker(gains: GainsConfig, plant_cfg: MotorFile, samples: dict[str, Sample], rate_hz: float,
                  duration_s: float, limits: LimitsConfig) -> None:
+    cycle = GraspCycle()
     _CTX.update(
         gains=gains, plant=plant_cfg, samples=samples, rate_hz=rate_hz, limits=limits,
+        plant_cycle=cycles.cycle_plant(plant_cfg, cycle),
         commands={
             "position": paper_position_command(rate_hz, duration_s),
             "force": paper_force_command(rate_hz, duration_s),
         },
+        # computed on first use: a worker of the paper's experiments never builds them
+        cycle=cycle, duration_s=duration_s, cycle_commands={},
     )
+
+
+def _cycle_cmds(experiment: str) -> dict[str, np.ndarray]:
+    key = cycles.quantity(experiment)
+    cc = _CTX["cycle_commands"]
+    if key not in cc:
+        cc[key] = cycles.commands(experiment, _CTX["rate_hz"], _CTX["duration_s"], _CTX["cycle"])
+    return cc[key]
 
 
 def _pool_init(*args) -> None:
@@ -219,8 +271,15 @@ def _pool_init(*args) -> None:
     _init_worker(*args)
 
 
-def _gripper(sample: str, seed: int) -> SimulatedGripper:
-    return SimulatedGripper(_CTX["plant"], _CTX["samples"][sample], 1.0 / _CTX["rate_hz"], seed=seed)
+def _gripper(sample: str, seed: int, experiment: str = "position",
+             swaps: tuple[tuple[float, str], ...] = ()) -> SimulatedGripper:
+    if experiment not in CYCLE_EXPERIMENTS:
+        return SimulatedGripper(_CTX["plant"], _CTX["samples"][sample], 1.0 / _CTX["rate_hz"], seed=seed)
+    first = swaps[0][1] if swaps else sample
+    g = SimulatedGripper(_CTX["plant_cycle"], _CTX["samples"][first], 1.0 / _CTX["rate_hz"], seed=seed)
+    if len(swaps) > 1:
+        g.schedule_swaps([(t, _CTX["samples"][s]) for t, s in swaps[1:]])
+    return g
 
 
 def _rmse(result: TrialResult, experiment: str, method: str = "demo") -> tuple[float, float]:
@@ -232,17 +291,21 @@ def _rmse(result: TrialResult, experiment: str, method: str = "demo") -> tuple[f
     it ran), not the released finger's. Both choices are the ones least favourable to
     the proposed method (docs/reproduction.md).
     """
-    if experiment == "position":
+    if cycles.quantity(experiment) == "position":
         true_x, meas_x, ref = result.log["true_position_rad"], result.log["x_fb_rad"], result.reference_position_rad
     else:
         true_x, meas_x, ref = result.log["true_force_nm"], result.log["f_fb_nm"], result.reference_force_nm
+    mask = _cycle_cmds(experiment).get("mask") if experiment in CYCLE_EXPERIMENTS else None
+    if mask is None:
+        mask = np.ones(len(ref), dtype=bool)   # force-cycle: the holds only (hil.experiments.cycles)
     if not result.failed:
-        return rmse(true_x, ref), rmse(meas_x, ref)
+        return rmse(true_x[mask], ref[mask]), rmse(meas_x[mask], ref[mask])
     n = max(result.stats.ticks_run - 1, 1)  # the tripping tick's command was never applied
     if method == "proposed":
-        floor = float(np.sqrt(np.mean(np.asarray(ref) ** 2)))
-        return max(rmse(true_x, ref), floor), max(rmse(meas_x, ref), floor)
-    return rmse(true_x[:n], ref[:n]), rmse(meas_x[:n], ref[:n])
+        floor = float(np.sqrt(np.mean(np.asarray(ref)[mask] ** 2)))
+        return max(rmse(true_x[mask], ref[mask]), floor), max(rmse(meas_x[mask], ref[mask]), floor)
+    m = mask[:n]
+    return rmse(true_x[:n][m], ref[:n][m]), rmse(meas_x[:n][m], ref[:n][m])
 
 
 def _stats_info(result: TrialResult) -> dict:
@@ -264,6 +327,8 @@ def _stats_info(result: TrialResult) -> dict:
 def _run_demo(task: DemoTask) -> tuple[DemoTask, np.ndarray, dict]:
     """Pure position (or force) control of the sample with eq. (19) (or (20))."""
     t0 = time.process_time()
+    if task.experiment in CYCLE_EXPERIMENTS:
+        return _run_cycle_demo(task, t0)
     rate, cmd = _CTX["rate_hz"], _CTX["commands"][task.experiment]
     if task.experiment == "position":
         ctrl = Controller(_CTX["gains"], rate, ControlMode.POSITION, position_cmd_rad=cmd, limits=_CTX["limits"])
@@ -278,15 +343,30 @@ def _run_demo(task: DemoTask) -> tuple[DemoTask, np.ndarray, dict]:
     return task, table, info
 
 
+def _run_cycle_demo(task: DemoTask, t0: float) -> tuple[DemoTask, np.ndarray, dict]:
+    """A grasp-cycle demonstration (hil.experiments.cycles)."""
+    cmds = _cycle_cmds(task.experiment)
+    ctrl = cycles.demo_controller(task.experiment, _CTX["gains"], _CTX["rate_hz"], cmds, _CTX["limits"])
+    res = run_direct(ctrl, _gripper(task.sample, task.seed, task.experiment), limits=_CTX["limits"],
+                     **cycles.reference_kwargs(task.experiment, cmds))
+    table = res.demonstration(cycles.quantity(task.experiment)).table()
+    truth, measured = _rmse(res, task.experiment)
+    info = {"rmse_true": truth, "rmse_measured": measured, "steps": len(res.log),
+            "cpu_s": time.process_time() - t0, **_stats_info(res)}
+    return task, table, info
+
+
 def _demo_from_table(table: np.ndarray, experiment: str, sample: str) -> Demonstration:
-    return Demonstration(_CTX["rate_hz"], table[:, 0], table[:, 1], table[:, 2], table[:, 3], experiment, sample)
+    mode = cycles.quantity(experiment)
+    return Demonstration(_CTX["rate_hz"], table[:, 0], table[:, 1], table[:, 2], table[:, 3], mode, sample)
 
 
 def _run_replay(task: ReplayTask, table_a: np.ndarray, table_b: np.ndarray | None
                 ) -> tuple[ReplayTask, dict, np.ndarray | None]:
     """MRS (one demonstration) or the proposed method (two) on sample C; RMSE against the original command."""
     t0 = time.process_time()
-    rate, cmd = _CTX["rate_hz"], _CTX["commands"][task.experiment]
+    rate = _CTX["rate_hz"]
+    cyc = task.experiment in CYCLE_EXPERIMENTS
     demo_a = _demo_from_table(table_a, task.experiment, task.demo_a[2])
     if table_b is None:
         ctrl = Controller(_CTX["gains"], rate, ControlMode.MRS, demo_a=demo_a, limits=_CTX["limits"])
@@ -294,12 +374,22 @@ def _run_replay(task: ReplayTask, table_a: np.ndarray, table_b: np.ndarray | Non
         demo_b = _demo_from_table(table_b, task.experiment, task.demo_b[2])
         ctrl = Controller(_CTX["gains"], rate, ControlMode.ADAPTIVE, demo_a=demo_a, demo_b=demo_b,
                           limits=_CTX["limits"])
-    ref = {"reference_position_rad" if task.experiment == "position" else "reference_force_nm": cmd}
-    res = run_direct(ctrl, _gripper(task.sample, task.seed), limits=_CTX["limits"], **ref)
+    if cyc:
+        ref = cycles.reference_kwargs(task.experiment, _cycle_cmds(task.experiment))
+    else:
+        cmd = _CTX["commands"][task.experiment]
+        ref = {"reference_position_rad" if task.experiment == "position" else "reference_force_nm": cmd}
+    res = run_direct(ctrl, _gripper(task.sample, task.seed, task.experiment, task.swaps), limits=_CTX["limits"],
+                     **ref)
     truth, measured = _rmse(res, task.experiment, task.method)
     log = res.log
-    k_err, d_err = _estimate_errors(log, rate, _CTX["samples"][task.sample].damping_nms_per_rad)
+    if cyc:   # "0.2 s after contact" is in free space here; the transition figures replace it
+        k_err, d_err = None, None
+    else:
+        k_err, d_err = _estimate_errors(log, rate, _CTX["samples"][task.sample].damping_nms_per_rad)
     info = {
+        "estimator": estimator_name(_CTX["gains"]),
+        **(cycles.transition_metrics(log, rate) if cyc else {}),
         "k_error_at_0_2s": k_err,
         "d_error_at_0_2s": d_err,
         "rmse_true": truth,
@@ -429,6 +519,7 @@ def _collect(p: Plan, jobs: int, wall_s: float, demo_info: dict, replay_out: lis
             est_ok_fraction=i["est_ok_fraction"],
             demo_a=demo_sample[t.demo_a], demo_b=demo_sample[t.demo_b] if t.demo_b else None,
             **{f: i[f] for f in STAT_FIELDS},
+            **{f: i[f] for f in TRANSITION_FIELDS if f in i},
         )
         for t, i in replay_out
     ]
@@ -442,6 +533,12 @@ def _collect(p: Plan, jobs: int, wall_s: float, demo_info: dict, replay_out: lis
     ]
     steps = sum(i["steps"] for i in demo_info.values()) + sum(i["steps"] for _, i in replay_out)
     cpu_s = sum(i["cpu_s"] for i in demo_info.values()) + sum(i["cpu_s"] for _, i in replay_out)
+    summary = summarize(trials, cfg.experiments, [pt.number for pt in cfg.patterns])
+    for e in cfg.experiments:
+        if e in CYCLE_EXPERIMENTS:
+            summary[e]["transitions"] = cycles.transition_summary(trials, e)
+    if "object-swap" in cfg.experiments:
+        summary["object-swap"]["vs_unchanged"] = cycles.swap_vs_unchanged(trials)
     return Results(
         meta={
             "rate_hz": cfg.rate_hz,
@@ -451,6 +548,7 @@ def _collect(p: Plan, jobs: int, wall_s: float, demo_info: dict, replay_out: lis
             "samples_file": str(p.samples_path),
             "safety_limits": p.limits.model_dump(),
             "adaptation_method": p.gains.adaptation.method,
+            "estimator_method": estimator_name(p.gains),
             "experiments": list(cfg.experiments),
             "patterns": [pt.number for pt in cfg.patterns],
             "pattern_samples": {
@@ -461,7 +559,7 @@ def _collect(p: Plan, jobs: int, wall_s: float, demo_info: dict, replay_out: lis
         },
         trials=trials,
         demos=demos,
-        summary=summarize(trials, cfg.experiments, [pt.number for pt in cfg.patterns]),
+        summary=summary,
         timing={"wall_s": wall_s, "jobs": jobs, "trial_cpu_s": cpu_s, "steps": steps,
                 "ns_per_step": 1e9 * cpu_s / steps if steps else float("nan")},
         logs=logs,

@@ -16,7 +16,7 @@ from hil.experiments.stats import TEST_NAME, compare
 FORMAT = "hil-reproduce-results"
 FORMAT_VERSION = 2
 BASES = ("truth", "measured")
-UNITS = {"position": "rad", "force": "Nm"}
+UNITS = {"position": "rad", "force": "Nm", "position-cycle": "rad", "force-cycle": "Nm", "object-swap": "rad"}
 
 # Section IV of the paper, Figs. 6(e) and 7(e): mean RMSE over all patterns.
 PAPER = {
@@ -59,11 +59,26 @@ class TrialRecord:
     min_force_command_nm: float | None = None  # smallest blended force command (proposed only)
     k_error_at_0_2s: float | None = None   # estimated K / true tangent - 1, 0.2 s after contact
     d_error_at_0_2s: float | None = None   # estimated D / true damping - 1, 0.2 s after contact
+    estimator: str = "paper"               # estimator.method of the trial (hil.estimation)
+    # grasp-cycle experiments (hil.experiments.cycles): per contact onset / stiffness step
+    contacts: int | None = None            # true contacts of >= 0.1 s
+    events: list[str] | None = None        # "contact" or "step" (stiffness step inside a contact)
+    reconvergence_s: list[float | None] | None = None   # per event; None: K never settled within 10%
+    reconvergence_median_s: float | None = None
+    reconvergence_max_s: float | None = None            # None if any event never settled
+    reconverged: int | None = None                      # events whose K settled
+    peak_force_error_50ms_nm: list[float] | None = None  # per contact, |true force - force command|
+    peak_force_error_50ms_max_nm: float | None = None
 
 
 STAT_FIELDS = ("failed", "safety_trips", "trip_time_s", "max_abs_tau_nm", "max_true_force_nm",
                "alpha_clamped_fraction", "alpha_fallback_fraction", "den_sign_changes", "max_alpha_step_per_ms",
                "min_force_command_nm", "k_error_at_0_2s", "d_error_at_0_2s")
+
+
+TRANSITION_FIELDS = ("estimator", "contacts", "events", "reconvergence_s", "reconvergence_median_s",
+                     "reconvergence_max_s", "reconverged", "peak_force_error_50ms_nm",
+                     "peak_force_error_50ms_max_nm")
 
 
 def success_of(trials: list[TrialRecord]) -> dict:
