@@ -16,6 +16,13 @@ Examples::
     hil reproduce --out out/mine --samples my_samples.toml --trial 2:5:mrs-b
     hil reproduce --out out/quick --rate-hz 2000 --duration-s 2 --jobs 1
     hil reproduce --out out/rand --random-samples 20 --sample-seed 1   # rows nobody tuned for
+    hil reproduce --out out/cyc --experiment position-cycle,force-cycle,object-swap --estimator contact
+
+The grasp-cycle experiments (position-cycle, force-cycle, object-swap; issue 14,
+docs/transitions.md) let go of the object between grasps; they add per trial the
+re-convergence time of the estimated K after every contact and the peak force
+error in its first 50 ms. --estimator paper|contact picks the estimator
+(estimator.method of the gains file) for every trial of the run.
 
 With --random-samples N, N rows of six samples per experiment are drawn from
 --sample-seed (ranges in docs/reproduction.md), written to OUT/rows/row_NNN.toml
@@ -47,7 +54,12 @@ def add_subparser(subparsers: Any) -> None:
         formatter_class=argparse.RawDescriptionHelpFormatter,
     )
     p.add_argument("--out", type=output_dir, required=True, metavar="DIR", help="output directory (created)")
-    p.add_argument("--experiment", default="all", metavar="NAME", help="position, force or all (default all)")
+    p.add_argument("--experiment", default="all", metavar="NAME",
+                   help="position, force or all (default all: the paper's two), or a comma list of position, "
+                        "force, position-cycle, force-cycle, object-swap")
+    p.add_argument("--estimator", default=None, metavar="METHOD",
+                   help="estimator of every trial: paper (eq. 7's 0.1 s window) or contact "
+                        "(default: configs/gains.toml's estimator.method)")
     p.add_argument("--patterns", default="all", metavar="LIST", help="comma-separated 1-4, or all (default)")
     p.add_argument("--samples", type=Path, default=None, metavar="FILE",
                    help="samples TOML (default configs/samples/table2.toml)")
@@ -98,8 +110,11 @@ def parse_rates(text: str) -> list[float]:
 
 def parse_trials(specs: list[str] | None, experiments, patterns, samples, samples_path) -> tuple:
     """--trial values -> (experiment, pattern, sample number, method) tuples for ReproduceConfig.keep_logs."""
+    from hil.control.commands import GraspCycle
+    from hil.experiments.cycles import swap_trials
     from hil.experiments.patterns import (
-        EXPERIMENTS,
+        ALL_EXPERIMENTS,
+        ROW_OF,
         parse_method,
         parse_pattern,
         resolve_pattern,
@@ -110,14 +125,16 @@ def parse_trials(specs: list[str] | None, experiments, patterns, samples, sample
     if not specs:
         pat = patterns[0]
         for e in experiments:
-            rp = resolve_pattern(pat, samples, e, samples_path)
-            out.append((e, pat.number, next(iter(rp.c)), "proposed"))
+            rp = resolve_pattern(pat, samples, ROW_OF[e], samples_path)
+            num = swap_trials(rp, GraspCycle())[0][0] if e == "object-swap" else next(iter(rp.c))
+            out.append((e, pat.number, num, "proposed"))
         return tuple(out)
     for spec in specs:
         parts = spec.split(":")
         if len(parts) == 4:
-            if parts[0] not in EXPERIMENTS:
-                raise UsageError(f"--trial {spec!r}: unknown experiment {parts[0]!r}: choose from position, force")
+            if parts[0] not in ALL_EXPERIMENTS:
+                raise UsageError(f"--trial {spec!r}: unknown experiment {parts[0]!r}: choose from "
+                                 f"{', '.join(ALL_EXPERIMENTS)}")
             if parts[0] not in experiments:
                 raise UsageError(f"--trial {spec!r}: the {parts[0]} experiment is not selected")
             exps = [parts[0]]
@@ -129,7 +146,13 @@ def parse_trials(specs: list[str] | None, experiments, patterns, samples, sample
         pat = parse_pattern(parts[0])
         method = parse_method(parts[2])
         for e in exps:
-            out.append((e, pat.number, resolve_sample(parts[1], samples, e, samples_path), method))
+            if e == "object-swap":   # its targets are sequences, numbered 11-14 and 20 (layered)
+                if not parts[1].strip().isdigit():
+                    raise UsageError(f"--trial {spec!r}: object-swap trials go by number (11-14 the swap "
+                                     f"sequences, 20 the layered object)")
+                out.append((e, pat.number, int(parts[1]), method))
+                continue
+            out.append((e, pat.number, resolve_sample(parts[1], samples, ROW_OF[e], samples_path), method))
     return tuple(dict.fromkeys(out))
 
 
@@ -145,6 +168,8 @@ def run(args: argparse.Namespace) -> int:
     experiments = parse_experiments(args.experiment)
     patterns = parse_patterns(args.patterns)
     if args.random_samples is not None:
+        if any(e not in ("position", "force") for e in experiments):
+            raise UsageError("--random-samples runs the paper's position and force experiments only")
         return run_random(args, experiments, patterns)
     rates = parse_rates(args.rates) if args.rates else []
     if args.rate_hz not in rates and rates:
@@ -156,7 +181,7 @@ def run(args: argparse.Namespace) -> int:
         experiments=experiments, patterns=patterns, samples_path=samples_path, gains_path=args.gains,
         motor_path=args.motor, safety_path=args.safety,
         rate_hz=args.rate_hz, duration_s=args.duration_s, repeats=args.repeats, seed=args.seed,
-        jobs=args.jobs,
+        jobs=args.jobs, estimator=args.estimator,
     )
     # Plan every run first: any bad input fails here, before a trial runs.
     main_plan = rp.plan(replace(base, keep_logs=keep))
@@ -217,7 +242,7 @@ def run_random(args: argparse.Namespace, experiments, patterns) -> int:
     base = rp.ReproduceConfig(
         experiments=experiments, patterns=patterns, gains_path=args.gains, motor_path=args.motor,
         safety_path=args.safety, rate_hz=args.rate_hz, duration_s=args.duration_s, repeats=args.repeats,
-        seed=args.seed, jobs=args.jobs,
+        seed=args.seed, jobs=args.jobs, estimator=args.estimator,
     )
     rp.plan(base)  # bad gains/motor/safety files or settings fail before anything is drawn or run
     out_dir: Path = args.out
@@ -294,22 +319,31 @@ def _write_outputs(main, sweep, out_dir: Path, figures: bool) -> None:
                  sample=name, method=m, rate_hz=main.rate_hz)
     if not figures:
         return
-    from hil.experiments.figures import pattern_figure, rate_figure, trial_figure
+    from hil.control.commands import GraspCycle
+    from hil.experiments.cycles import commands as cycle_commands
+    from hil.experiments.cycles import quantity
+    from hil.experiments.figures import cycle_figure, pattern_figure, rate_figure, trial_figure
+    from hil.experiments.patterns import CYCLE_EXPERIMENTS
 
     for e in main.meta["experiments"]:
-        fig_no = "6" if e == "position" else "7"
+        fig_no = {"position": "fig6_", "force": "fig7_"}.get(e, "fig_")
         for basis in ("truth", "measured"):
-            pattern_figure(main, e, out_dir / f"fig{fig_no}_{e}_{basis}.png", basis)
+            pattern_figure(main, e, out_dir / f"{fig_no}{e}_{basis}.png", basis)
     if sweep:
         rate_figure(sweep, out_dir / "rate_sweep.png")
     for key, log in main.logs.items():
         e, pn, sn, m = key
         rec = next(t for t in main.trials if (t.experiment, t.pattern, t.sample_number, t.method) == key)
-        command = paper_position_command if e == "position" else paper_force_command
-        ref = command(main.rate_hz, len(log) / main.rate_hz)
-        unit = "rad" if e == "position" else "Nm"
+        unit = "rad" if quantity(e) == "position" else "Nm"
         title = (f"{e} experiment, pattern {pn}, sample {sn} ({rec.sample}), {m}: "
                  f"RMSE {rec.rmse_true:.4f} {unit} true, {rec.rmse_measured:.4f} {unit} measured")
+        if e in CYCLE_EXPERIMENTS:
+            ref = cycle_commands(e, main.rate_hz, len(log) / main.rate_hz, GraspCycle())["reference"]
+            cycle_figure(log, out_dir / f"{_trial_name(key)}.png", experiment=quantity(e), title=title,
+                         reference=ref)
+            continue
+        command = paper_position_command if e == "position" else paper_force_command
+        ref = command(main.rate_hz, len(log) / main.rate_hz)
         trial_figure(log, out_dir / f"{_trial_name(key)}.png", experiment=e, title=title, reference=ref)
 
 
@@ -327,21 +361,36 @@ def _print(main, sweep, json_path: Path, out_dir: Path) -> None:
                          pattern_rows(main, "truth")))
     con.print(rich_table("Per pattern, measured (filtered encoder position / RFOB force)",
                          pattern_rows(main, "measured")))
-    con.print(rich_table("Paper vs ours: mean RMSE over all patterns", comparison_rows(main)))
+    if comparison_rows(main)[1]:
+        con.print(rich_table("Paper vs ours: mean RMSE over all patterns", comparison_rows(main)))
     if sweep:
         con.print(rich_table("Loop rate", rate_rows(sweep)))
     con.print(rich_table("Proposed trials: alpha and limits", alpha_rows(main)))
     fr = failure_rows(main)
     if fr[1]:
         con.print(rich_table(f"Failed trials (safety trips): {len(fr[1])}", fr))
+    from hil.experiments.tables import transition_rows
+
+    if any("transitions" in main.summary[e] for e in m["experiments"]):
+        con.print(rich_table(f"Contact and release (estimator {m.get('estimator_method', '?')})",
+                             transition_rows(main)))
     for e in m["experiments"]:
         a = main.overall(e, "truth")
         worst = max(c["p"] for c in main.summary[e]["truth"]["patterns"].values())
         sp = main.summary[e]["success"]["all"]["proposed"]
-        ok = a["reduction"] >= 0.75 and worst < 0.05 and sp["n_failed"] == 0
+        target = 0.80 if e in ("position-cycle", "force-cycle") else 0.75
+        if e == "object-swap":
+            vs = (main.summary[e].get("vs_unchanged") or {}).get("all") or {}
+            d = vs.get("swap_vs_unchanged")
+            con.print(f"object-swap: proposed {100 * d:+.1f}% against its RMSE on the same samples unchanged "
+                      f"(target within 25%)" if d is not None else
+                      "object-swap: run it with position-cycle to compare with the unchanged objects")
+            continue
+        ok = a["reduction"] >= target and worst < 0.05 and sp["n_failed"] == 0
         con.print(f"{e}: reduction {100 * a['reduction']:.1f}% on ground truth, worst pattern p = {worst:.2g}, "
                   f"proposed success {sp['n'] - sp['n_failed']}/{sp['n']}: "
-                  f"{'meets' if ok else 'MISSES'} the target (>= 75%, p < 0.05 in every pattern, no proposed trip)")
+                  f"{'meets' if ok else 'MISSES'} the target (>= {100 * target:.0f}%, p < 0.05 in every "
+                  f"pattern, no proposed trip)")
     con.print(f"{len(main.trials)} replays + {len(main.demos)} demonstrations in {t['wall_s']:.2f} s on "
               f"{t['jobs']} jobs ({t['ns_per_step']:.0f} ns per closed-loop step); results {json_path}, "
               f"figures and summary.md in {out_dir}")

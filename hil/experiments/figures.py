@@ -192,3 +192,45 @@ def randomized_figure(summary: dict, path: str | Path) -> Path:
     out = Path(path)
     fig.savefig(out)
     return out
+
+
+def cycle_figure(log: np.ndarray, path: str | Path, *, experiment: str, title: str, reference: np.ndarray,
+                 span_s: tuple[float, float] | None = None) -> Path:
+    """One grasp-cycle trial: command and response, the plant's contact state, estimated K against
+    the true tangent stiffness, alpha_A. ``experiment`` is the quantity ('position' or 'force');
+    ``span_s`` limits the time axis (default: the whole trial)."""
+    t = log["t_s"]
+    sel = slice(None) if span_s is None else (t >= span_s[0]) & (t <= span_s[1])
+    lg, ref, t = log[sel], np.asarray(reference)[sel], t[sel]
+    fig = Figure(figsize=(8, 8), dpi=DPI, layout="constrained")
+    a1, a2, a3, a4, a5 = fig.subplots(5, 1, sharex=True)
+    a1.plot(t, ref, color="black", lw=1.2, label="original command" if experiment == "position" else "reference")
+    a1.plot(t, lg["x_cmd_rad"], color="#ff7f0e", lw=0.8, label="x command")
+    a1.plot(t, lg["true_position_rad"], color="#1f77b4", lw=0.8, label="x true")
+    a1.set_ylabel("position [rad]")
+    a2.plot(t, lg["f_cmd_nm"], color="#ff7f0e", lw=0.8, label="f command")
+    a2.plot(t, lg["true_force_nm"], color="#d62728", lw=0.8, label="f true")
+    if experiment == "force":
+        a2.plot(t, ref, color="black", lw=1.0, label="reference (eq. 20 x grasp intent)")
+    a2.set_ylabel("force [Nm]")
+    a3.fill_between(t, 0, lg["true_in_contact"], step="pre", color="#bbbbbb", label="in contact (truth)")
+    if "est_contact" in (lg.dtype.names or ()):
+        a3.plot(t, 0.5 * lg["est_contact"], color="#9467bd", lw=0.8, label="contact detected (x 0.5)")
+    a3.set_ylim(-0.05, 1.1)
+    a3.set_ylabel("contact")
+    kt = lg["true_stiffness_nm_per_rad"]
+    a4.plot(t, kt, color="black", lw=1.0, label="true tangent stiffness")
+    ok = lg["est_ok"] > 0.5
+    a4.plot(t[ok], lg["est_k"][ok], ".", ms=0.6, color="#9467bd", label="estimated K")
+    a4.fill_between(t, 0.9 * kt, 1.1 * kt, color="#2ca02c", alpha=0.2, label="+-10%")
+    a4.set_ylim(-0.5, max(1.0, 1.6 * float(np.max(kt, initial=1.0))))
+    a4.set_ylabel("K [Nm/rad]")
+    a5.plot(t, lg["alpha_a"], color="#2ca02c", lw=0.8)
+    a5.set_ylabel("alpha_A")
+    a5.set_xlabel("time [s]")
+    for ax in (a1, a2, a3, a4):
+        ax.legend(fontsize=7, loc="upper left")
+    fig.suptitle(title, fontsize=9)
+    out = Path(path)
+    fig.savefig(out)
+    return out

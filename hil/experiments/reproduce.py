@@ -220,8 +220,14 @@ def with_estimator(gains: GainsConfig, method: str | None) -> GainsConfig:
     if method is None:
         return gains
     if "method" not in type(gains.estimator).model_fields:
+        if method == "paper":
+            return gains
         raise UsageError(f"estimator {method!r}: this build has only the paper's estimator")
-    est = type(gains.estimator).model_validate({**gains.estimator.model_dump(), "method": method})
+    try:
+        est = type(gains.estimator).model_validate({**gains.estimator.model_dump(), "method": method})
+    except ValueError as exc:   # pydantic's ValidationError: one line naming the choices
+        msg = str(exc).splitlines()[2].strip() if len(str(exc).splitlines()) > 2 else str(exc)
+        raise UsageError(f"estimator {method!r}: {msg}") from None
     return gains.model_copy(update={"estimator": est})
 
 

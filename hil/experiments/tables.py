@@ -24,6 +24,8 @@ def comparison_rows(res: Results) -> Rows:
     head = ["experiment", "source", "MRS mean RMSE", "proposed mean RMSE", "change", "p (all patterns)"]
     rows = []
     for e in res.meta["experiments"]:
+        if e not in PAPER:   # the grasp-cycle experiments: no figure of the paper's to compare with
+            continue
         u, pa = UNITS[e], PAPER[e]
         rows.append([e, "paper (Fig. %s(e))" % ("6" if e == "position" else "7"),
                      f"{pa['mrs']:.3g} {u}", f"{pa['proposed']:.3g} {u}", f"{-100 * pa['reduction']:+.0f}%", "-"])
@@ -93,6 +95,49 @@ def alpha_rows(res: Results) -> Rows:
             f"{min(fmin):.4f} Nm" if fmin else "n/a",
             f"{max(t.max_abs_tau_nm for t in pr):.2f} Nm", f"{max(t.max_true_force_nm for t in pr):.2f} Nm",
         ])
+    return head, rows
+
+
+def _ms(x) -> str:
+    return "n/a" if x is None else f"{1000 * x:.1f} ms"
+
+
+def transition_rows(res: Results) -> Rows:
+    """Grasp-cycle experiments: re-convergence of the estimated K after each contact (or stiffness
+    step) and peak force error in the first 50 ms of each contact (hil.experiments.cycles)."""
+    head = ["experiment", "method", "estimator", "events", "K settled", "re-convergence median", "p90", "worst",
+            "peak force error 50 ms median", "max"]
+    rows = []
+    for e in res.meta["experiments"]:
+        tr = res.summary[e].get("transitions")
+        if not tr:
+            continue
+        for g, s in tr.items():
+            pf, pm = s["peak_force_error_50ms_median_nm"], s["peak_force_error_50ms_max_nm"]
+            rows.append([e, g, res.meta.get("estimator_method", "?"), str(s["events"]), str(s["reconverged"]),
+                         _ms(s["reconvergence_median_s"]), _ms(s["reconvergence_p90_s"]),
+                         _ms(s["reconvergence_max_s"]) if s["reconvergence_max_s"] is not None else "not all settle",
+                         "n/a" if pf is None else f"{pf:.4f} Nm", "n/a" if pm is None else f"{pm:.4f} Nm"])
+    return head, rows
+
+
+def swap_rows(res: Results) -> Rows:
+    """object-swap: mean RMSE of the proposed method on swapped and layered objects against its RMSE on
+    the same samples unchanged (position-cycle), MRS beside it."""
+    head = ["pattern", "unchanged proposed", "swap proposed", "swap vs unchanged", "swap MRS",
+            "layered proposed", "layered vs unchanged", "layered MRS"]
+    vs = res.summary.get("object-swap", {}).get("vs_unchanged")
+    if not vs:
+        return head, []
+
+    def f(x, pct=False):
+        return "n/a" if x is None else (f"{100 * x:+.1f}%" if pct else f"{x:.4f} rad")
+
+    rows = []
+    for k, r in [*vs["patterns"].items(), ("all", vs["all"])]:
+        rows.append([k, f(r["unchanged_proposed_mean"]), f(r["swap_proposed_mean"]), f(r["swap_vs_unchanged"], True),
+                     f(r["swap_mrs_mean"]), f(r["layered_proposed_mean"]), f(r["layered_vs_unchanged"], True),
+                     f(r["layered_mrs_mean"])])
     return head, rows
 
 
@@ -172,9 +217,15 @@ def markdown_summary(res: Results, sweep: list[Results] | None = None) -> str:
         "",
         markdown_table(comparison_rows(res)),
     ]
+    if m.get("estimator_method"):
+        parts[4:4] = [f"Estimator: {m['estimator_method']}; alpha: {m.get('adaptation_method', '?')}."]
     for basis in ("truth", "measured"):
         parts += ["", f"## Per pattern ({'ground truth' if basis == 'truth' else 'measured'})", "",
                   markdown_table(pattern_rows(res, basis))]
+    if any("transitions" in res.summary[e] for e in m["experiments"]):
+        parts += ["", "## Contact and release", "", markdown_table(transition_rows(res))]
+    if res.summary.get("object-swap", {}).get("vs_unchanged"):
+        parts += ["", "## Object swap against unchanged objects (ground truth)", "", markdown_table(swap_rows(res))]
     parts += ["", "## Proposed trials: alpha and limits", "", markdown_table(alpha_rows(res))]
     fr = failure_rows(res)
     parts += ["", f"## Failed trials (safety trips): {len(fr[1])}", ""]
