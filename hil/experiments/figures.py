@@ -214,8 +214,8 @@ def cycle_figure(log: np.ndarray, path: str | Path, *, experiment: str, title: s
         a2.plot(t, ref, color="black", lw=1.0, label="reference (eq. 20 x grasp intent)")
     a2.set_ylabel("force [Nm]")
     a3.fill_between(t, 0, lg["true_in_contact"], step="pre", color="#bbbbbb", label="in contact (truth)")
-    if "est_contact" in (lg.dtype.names or ()):
-        a3.plot(t, 0.5 * lg["est_contact"], color="#9467bd", lw=0.8, label="contact detected (x 0.5)")
+    if "est_in_contact" in (lg.dtype.names or ()):
+        a3.plot(t, 0.5 * lg["est_in_contact"], color="#9467bd", lw=0.8, label="contact detected (x 0.5)")
     a3.set_ylim(-0.05, 1.1)
     a3.set_ylabel("contact")
     kt = lg["true_stiffness_nm_per_rad"]
