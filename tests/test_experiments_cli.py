@@ -83,7 +83,8 @@ def test_rate_sweep(tmp_path):
 @pytest.mark.parametrize(
     ("args", "message"),
     [
-        (["--experiment", "torque"], "unknown experiment 'torque': choose from position, force, all"),
+        (["--experiment", "torque"], "unknown experiment 'torque': choose from position, force, "
+         "position-cycle, force-cycle, object-swap, all"),
         (["--patterns", "1,5"], "unknown pattern '5': choose from 1, 2, 3, 4"),
         (["--trial", "9:2:proposed"], "unknown pattern '9': choose from 1, 2, 3, 4"),
         (["--trial", "1:wood_blocks:proposed", "--experiment", "position"],

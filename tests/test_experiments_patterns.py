@@ -49,7 +49,8 @@ def test_parsers_accept_the_spellings():
     [
         (lambda: parse_pattern("5"), "unknown pattern '5': choose from 1, 2, 3, 4"),
         (lambda: parse_patterns("1,x"), "unknown pattern 'x': choose from 1, 2, 3, 4"),
-        (lambda: parse_experiments("torque"), "unknown experiment 'torque': choose from position, force, all"),
+        (lambda: parse_experiments("torque"), "unknown experiment 'torque': choose from position, force, "
+         "position-cycle, force-cycle, object-swap, all"),
         (lambda: parse_method("mrs"), "unknown method 'mrs': choose from mrs-a, mrs-b, proposed"),
     ],
 )

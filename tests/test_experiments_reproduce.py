@@ -181,7 +181,8 @@ def test_bad_input_fails_before_any_trial(tmp_path, monkeypatch):
     )
     with pytest.raises(UsageError) as exc:
         rp.run(replace(QUICK, experiments=("torque",)))
-    assert str(exc.value) == "unknown experiment 'torque': choose from position, force"
+    assert str(exc.value) == ("unknown experiment 'torque': choose from position, force, position-cycle, "
+                              "force-cycle, object-swap")
     with pytest.raises(UsageError) as exc:
         rp.run(replace(QUICK, keep_logs=(("position", 1, 6, "proposed"),)))
     assert str(exc.value) == (
