@@ -1,5 +1,5 @@
 """``hil demo --cycle`` / ``hil capture --cycle``: grasp-cycle demonstrations through the
-same files as the continuous ones, MRS replays only (issue 14)."""
+same files as the continuous ones, MRS and adaptive replays (issue 14)."""
 
 from __future__ import annotations
 
@@ -25,13 +25,12 @@ def _grasps(samples, rate_hz):
 @pytest.mark.timeout(180)
 def test_demo_cycle_records_and_replays_cycles_through_the_files(tmp_path):
     res = run_demo(tmp_path, a="balloons", b="vinyl_balls", c="sponges", rate_hz=2000.0,
-                   duration_s=10.0, progress=False, cycle=True, figures=False)
-    assert set(res.outcomes) == {"A", "B", "mrs-a", "mrs-b"}     # no adaptive replay of cycles yet
-    assert not (tmp_path / "adaptive.mcap").exists()
+                   duration_s=10.0, progress=False, cycle=True, figures=False, estimator="contact")
+    assert set(res.outcomes) == {"A", "B", "mrs-a", "mrs-b", "adaptive"}
     demo = read_recording(tmp_path / "demo-a.mcap")
     assert demo_cycle(demo) == GraspCycle()
     assert demo.metadata["command"].startswith("grasp cycle")
-    for name in ("demo-a", "demo-b", "mrs-a", "mrs-b"):
+    for name in ("demo-a", "demo-b", "mrs-a", "mrs-b", "adaptive"):
         rec = read_recording(tmp_path / f"{name}.mcap")
         assert rec.stop_reason == "completed"
         assert rec.metadata["config"]["plant"]["start_position_rad"] == -0.15
@@ -45,6 +44,10 @@ def test_demo_cycle_records_and_replays_cycles_through_the_files(tmp_path):
     # (measured 0.181 / 0.213 rad at 2 kHz, seed 1; eq. (19) in continuous contact: about 0.17)
     assert 0.12 < res.rmse["mrs-a"]["rmse_true"] < 0.3
     assert 0.12 < res.rmse["mrs-b"]["rmse_true"] < 0.3
+    # the adaptive replay of the same cycles: measured 0.018 rad with the contact estimator
+    # (0.028 rad with the paper's window), 91% below the mean MRS
+    assert res.rmse["adaptive"]["rmse_true"] < 0.05
+    assert read_recording(tmp_path / "adaptive.mcap").metadata["mode"] == "adaptive"
 
 
 def test_cycle_refusals(tmp_path):
@@ -63,17 +66,24 @@ def test_cycle_refusals(tmp_path):
 
 
 @pytest.mark.timeout(120)
-def test_adaptive_replay_of_cycles_is_refused_with_the_reason(tmp_path, capsys):
+def test_adaptive_replay_of_cycles_runs_and_mixed_pairs_are_refused(tmp_path, capsys):
     a = capture(tmp_path / "a.mcap", mode="force", spec=BenchSpec(sample="balloons", seed=1),
                 rate_hz=2000.0, duration_s=1.0, cycle=GraspCycle(open_at_s=(0.0,)), progress=False)
     assert a.stop_reason == "completed"
     rec = read_recording(a.path)
     # the first grasp: approach under position control, hand-over at the touch, force control
     assert rec.samples["w_for"][0] == 0.0 and rec.samples["w_for"][-1] == 1.0
-    with pytest.raises(UsageError, match="adaptive replay of grasp cycles needs an estimator that keeps up"):
-        replay(tmp_path / "r.mcap", [a.path, a.path], spec=BenchSpec(sample="sponges"))
-    # the same through the command: one line, exit 2
-    code = main(["replay", str(a.path), str(a.path), "--sample", "sponges", "-o", str(tmp_path / "r.mcap")])
+    b = capture(tmp_path / "b.mcap", mode="force", spec=BenchSpec(sample="wood_blocks", seed=2),
+                rate_hz=2000.0, duration_s=1.0, cycle=GraspCycle(open_at_s=(0.0,)), progress=False)
+    r = replay(tmp_path / "r.mcap", [a.path, b.path], spec=BenchSpec(sample="sponges", estimator="contact"))
+    assert r.stop_reason == "completed"
+    run = read_recording(r.path)
+    assert run.metadata["cycle"]["open_at_s"] == [0.0]
+    assert run.samples["true_position_rad"][0] == pytest.approx(-0.15, abs=1e-6)   # starts open
+    # a cycle and a continuous demonstration do not make a pair: one line, exit 2
+    c = capture(tmp_path / "c.mcap", mode="force", spec=BenchSpec(sample="wood_blocks", seed=3),
+                rate_hz=2000.0, duration_s=1.0, progress=False)
+    code = main(["replay", str(a.path), str(c.path), "--sample", "sponges", "-o", str(tmp_path / "r2.mcap")])
     assert code == 2
     err = capsys.readouterr().err
-    assert err.startswith("error: the adaptive replay of grasp cycles") and "Traceback" not in err
+    assert err.startswith("error: ") and "were captured with different grasp cycles" in err and "Traceback" not in err

@@ -22,7 +22,7 @@ EPILOG = """examples:
   hil demo --out out/demo
   hil demo --out out/demo-force --experiment force --a balloons --b wood_blocks --c erasers --force
   hil demo --out out/demo --rate-hz 2000 --link virtual      # through the runtime and a bus
-  hil demo --out out/demo-cycle --cycle                       # grasp cycles that let go (MRS only)
+  hil demo --out out/demo-cycle --cycle --estimator contact   # grasp cycles that let go
 """
 
 
@@ -49,7 +49,10 @@ def add_subparser(sub) -> None:
     p.add_argument("--force", action="store_true", help="overwrite files of an earlier demo in --out")
     p.add_argument("--cycle", action="store_true",
                    help="grasp cycles: open, close, eq. (19)/(20) in contact, open again (5 grasps in 10 s); "
-                        "MRS replays only (docs/transitions.md)")
+                        "(docs/transitions.md)")
+    p.add_argument("--estimator", default=None, metavar="METHOD",
+                   help="estimator of the replays: paper (eq. 7's 0.1 s window) or contact "
+                        "(default: configs/gains.toml's estimator.method)")
     p.add_argument("--pace", action="store_true",
                    help="simulated bench: run at wall-clock speed (e.g. to watch it with --live)")
     from tools.runargs import add_live_args
@@ -62,7 +65,7 @@ def run(args) -> int:
     t0 = time.perf_counter()
     from tools.runargs import live_config
 
-    kw = {"live": live_config(args), "pace": bool(args.pace)}
+    kw = {"live": live_config(args), "pace": bool(args.pace), "estimator": args.estimator}
     if args.samples is not None:
         kw["samples_path"] = args.samples
     samples = load_samples(args.samples)
@@ -85,12 +88,9 @@ def run(args) -> int:
         reduction = 100.0 * (1.0 - res.rmse["adaptive"][basis] / mrs)
         basis_text = "ground truth" if basis == "rmse_true" else "measured"
         print(f"proposed vs mean MRS: {reduction:.0f}% lower RMSE ({basis_text})")
-    else:
-        print("MRS only: the adaptive replay of grasp cycles needs an estimator that keeps up with "
-              "contact and release (issue 14, not built yet)")
     summary = {
         "experiment": args.experiment, "rate_hz": args.rate_hz, "samples": {"A": args.a, "B": args.b, "C": args.c},
-        "cycle": args.cycle, "rmse": res.rmse, "reduction_vs_mean_mrs_percent": reduction,
+        "cycle": args.cycle, "estimator": args.estimator, "rmse": res.rmse, "reduction_vs_mean_mrs_percent": reduction,
         "files": {name: str(o.path) for name, o in res.outcomes.items()},
         "figures": [str(p) for p in res.figures],
     }

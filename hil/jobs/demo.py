@@ -5,9 +5,9 @@ session does (simulated bench by default). Returns the comparison computed from 
 files themselves.
 
 With ``cycle`` the demonstrations are grasp cycles that let go of the object
-(hil.control.commands.GraspCycle) and only the MRS replays run: the adaptive
-replay of cycles needs an estimator that keeps up with contact and release
-(issue 14), which is not built yet.
+(hil.control.commands.GraspCycle), replayed with MRS and adaptively like the
+continuous ones; ``estimator`` ("paper", "contact") overrides the gains file's
+estimator.method for every run (docs/transitions.md).
 """
 
 from __future__ import annotations
@@ -23,7 +23,7 @@ from hil.recording.reader import read_recording
 
 @dataclass
 class DemoResult:
-    outcomes: dict[str, JobOutcome]     # "A", "B", "mrs-a", "mrs-b", "adaptive" (not with cycle)
+    outcomes: dict[str, JobOutcome]     # "A", "B", "mrs-a", "mrs-b", "adaptive"
     rmse: dict[str, dict]               # run name -> rmse_summary recomputed from its file
     figures: list[Path]
 
@@ -55,9 +55,7 @@ def run_demo(out_dir: str | Path, *, a: str, b: str, c: str, experiment: str = "
                        rate_hz=rate_hz, duration_s=duration_s, force=force, progress=progress, cycle=gc)
     res["B"] = capture(out / "demo-b.mcap", mode=experiment, spec=spec(b, seed + 1),
                        rate_hz=rate_hz, duration_s=duration_s, force=force, progress=progress, cycle=gc)
-    demos = {"mrs-a": [res["A"].path], "mrs-b": [res["B"].path]}
-    if not cycle:
-        demos["adaptive"] = [res["A"].path, res["B"].path]
+    demos = {"mrs-a": [res["A"].path], "mrs-b": [res["B"].path], "adaptive": [res["A"].path, res["B"].path]}
     for name, paths in demos.items():
         res[name] = replay(out / f"{name}.mcap", paths, spec=spec(c, seed + 10), force=force,
                            progress=progress)
@@ -65,6 +63,6 @@ def run_demo(out_dir: str | Path, *, a: str, b: str, c: str, experiment: str = "
     rmse = {name: rmse_summary(r.samples, recording_quantity(r)) for name, r in recs.items()}
     figs: list[Path] = []
     if figures:
-        main, *others = [recs[n] for n in (["adaptive", "mrs-a", "mrs-b"] if not cycle else ["mrs-a", "mrs-b"])]
+        main, *others = [recs[n] for n in ("adaptive", "mrs-a", "mrs-b")]
         figs = write_figures(main, out, force=force, compare=others)
     return DemoResult(res, rmse, figs)

@@ -56,6 +56,7 @@ class BenchSpec:
     samples_path: Path = DEFAULT_SAMPLES_PATH
     motor_path: Path = DEFAULT_MOTOR_PATH
     gains_path: Path = DEFAULT_GAINS_PATH
+    estimator: str | None = None    # overrides the gains file's estimator.method ("paper", "contact")
     safety_path: Path | None = None
     scheduler_path: Path | None = None
     seed: int = 0
@@ -105,7 +106,9 @@ def _file_sha256(path: Path) -> str:
 
 
 def _gains(spec: BenchSpec) -> GainsConfig:
-    return load_gains(spec.gains_path)
+    from hil.experiments.reproduce import with_estimator
+
+    return with_estimator(load_gains(spec.gains_path), spec.estimator)
 
 
 def _force_limit_nm(spec: BenchSpec) -> float:
@@ -402,9 +405,6 @@ def replay(out: str | Path, demo_paths: list[str | Path], *, spec: BenchSpec,
     if len(cycles) == 2 and cycles[0] != cycles[1]:
         raise UsageError(f"{recs[0].path} and {recs[1].path} were captured with different grasp cycles")
     cycle = cycles[0]
-    if cycle is not None and method == "adaptive":
-        raise UsageError("the adaptive replay of grasp cycles needs an estimator that keeps up with "
-                         "contact and release (issue 14, not built yet); replay one demonstration (MRS)")
     gains = _gains(spec)
     rate_hz = demos[0].rate_hz
     gains.check_rate(rate_hz)
