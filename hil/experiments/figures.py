@@ -204,7 +204,8 @@ def cycle_figure(log: np.ndarray, path: str | Path, *, experiment: str, title: s
     lg, ref, t = log[sel], np.asarray(reference)[sel], t[sel]
     fig = Figure(figsize=(8, 8), dpi=DPI, layout="constrained")
     a1, a2, a3, a4, a5 = fig.subplots(5, 1, sharex=True)
-    a1.plot(t, ref, color="black", lw=1.2, label="original command" if experiment == "position" else "reference")
+    if experiment == "position":
+        a1.plot(t, ref, color="black", lw=1.2, label="original command")
     a1.plot(t, lg["x_cmd_rad"], color="#ff7f0e", lw=0.8, label="x command")
     a1.plot(t, lg["true_position_rad"], color="#1f77b4", lw=0.8, label="x true")
     a1.set_ylabel("position [rad]")

@@ -1,0 +1,80 @@
+"""The grasp-cycle experiments (position-cycle, force-cycle, object-swap) with the paper's
+estimator and with the contact estimator, side by side: the figures of docs/transitions.md.
+
+For each estimator: one run of the three experiments together (four patterns, 10 kHz,
+10 s trials, --jobs 2), its wall time (the issue's target: <= 30 s on two cores), the
+per-pattern ground-truth table, the contact/release table, the object-swap table, and a
+full-cycle figure of one proposed trial per experiment (docs/figures/cycles_*.png).
+Writes the results JSON of each run to --out.
+
+Run: .venv/bin/python bench/bench_cycles.py [--out out/bench-cycles] [--jobs 2] [--no-figures]
+(the same as `hil reproduce --out DIR --experiment position-cycle,force-cycle,object-swap
+--estimator paper|contact --jobs 2`, plus the figures and the Markdown below)
+"""
+
+from __future__ import annotations
+
+import argparse
+from pathlib import Path
+
+from hil.control.commands import GraspCycle
+from hil.experiments import reproduce as rp
+from hil.experiments.cycles import commands, quantity
+from hil.experiments.figures import cycle_figure
+from hil.experiments.results import write_results
+from hil.experiments.tables import markdown_table, pattern_rows, swap_rows, transition_rows
+
+FIG_DIR = Path(__file__).resolve().parent.parent / "docs" / "figures"
+EXPERIMENTS = ("position-cycle", "force-cycle", "object-swap")
+# one proposed trial per experiment drawn as a full cycle: pattern 1 (interpolation), sample 2 of the row
+# (position: puffs, force: sponges); object-swap: the first swap order of pattern 3
+PLOTS = (("position-cycle", 1, 2, "proposed"), ("force-cycle", 1, 2, "proposed"), ("object-swap", 3, 11, "proposed"))
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("--out", type=Path, default=Path("out/bench-cycles"))
+    ap.add_argument("--jobs", type=int, default=2)
+    ap.add_argument("--rate-hz", type=float, default=10_000.0)
+    ap.add_argument("--no-figures", action="store_true")
+    a = ap.parse_args()
+    a.out.mkdir(parents=True, exist_ok=True)
+    # compile (or load numba's cache) first: a stale cache would put a compile into the timed runs
+    rp.run(rp.ReproduceConfig(experiments=EXPERIMENTS, patterns=(rp.PATTERNS[3],), rate_hz=a.rate_hz,
+                              duration_s=0.5, jobs=1))
+    for est in ("paper", "contact"):
+        cfg = rp.ReproduceConfig(experiments=EXPERIMENTS, rate_hz=a.rate_hz, duration_s=10.0, jobs=a.jobs,
+                                 estimator=est, keep_logs=PLOTS)
+        res = rp.run(cfg)
+        write_results(a.out / f"results-{est}.json", res)
+        t = res.timing
+        print(f"## estimator {est}: {len(res.trials)} replays + {len(res.demos)} demonstrations in "
+              f"{t['wall_s']:.1f} s on {t['jobs']} jobs ({t['ns_per_step']:.0f} ns per step)\n")
+        print(markdown_table(pattern_rows(res, "truth")) + "\n")
+        print(markdown_table(transition_rows(res)) + "\n")
+        print(markdown_table(swap_rows(res)) + "\n")
+        for e in EXPERIMENTS:
+            s = res.summary[e]
+            worst = max(c["p"] for c in s["truth"]["patterns"].values())
+            sp = s["success"]["all"]["proposed"]
+            print(f"- {e}: reduction {100 * s['truth']['all']['reduction']:.1f}%, worst pattern p = {worst:.2g}, "
+                  f"proposed success {sp['n'] - sp['n_failed']}/{sp['n']}, MRS success "
+                  f"{s['success']['all']['mrs']['n'] - s['success']['all']['mrs']['n_failed']}/"
+                  f"{s['success']['all']['mrs']['n']}")
+        print()
+        if a.no_figures:
+            continue
+        for key in PLOTS:
+            e, pn, sn, m = key
+            log = res.logs[key]
+            rec = next(x for x in res.trials if (x.experiment, x.pattern, x.sample_number, x.method) == key)
+            ref = commands(e, a.rate_hz, 10.0, GraspCycle())["reference"]
+            unit = "rad" if quantity(e) == "position" else "Nm"
+            cycle_figure(log, FIG_DIR / f"cycles_{e}_{est}.png", experiment=quantity(e),
+                         title=f"{e}, pattern {pn}, {rec.sample}, {m}, estimator {est}: RMSE "
+                               f"{rec.rmse_true:.4f} {unit} (truth); 0-4.4 s of 10 s",
+                         reference=ref, span_s=(0.0, 4.4))
+
+
+if __name__ == "__main__":
+    main()
