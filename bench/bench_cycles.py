@@ -71,7 +71,7 @@ def main() -> None:
             ref = commands(e, a.rate_hz, 10.0, GraspCycle())["reference"]
             unit = "rad" if quantity(e) == "position" else "Nm"
             cycle_figure(log, FIG_DIR / f"cycles_{e}_{est}.png", experiment=quantity(e),
-                         title=f"{e}, pattern {pn}, {rec.sample}, {m}, estimator {est}: RMSE "
+                         title=f"{e}, pattern {pn}, {rec.sample}, {m}\nestimator {est}: RMSE "
                                f"{rec.rmse_true:.4f} {unit} (truth); 0-4.4 s of 10 s",
                          reference=ref, span_s=(0.0, 4.4))
 
