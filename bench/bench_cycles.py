@@ -7,7 +7,7 @@ per-pattern ground-truth table, the contact/release table, the object-swap table
 full-cycle figure of one proposed trial per experiment (docs/figures/cycles_*.png).
 Writes the results JSON of each run to --out.
 
-Run: .venv/bin/python bench/bench_cycles.py [--out out/bench-cycles] [--jobs 2] [--no-figures]
+Run: .venv/bin/python bench/bench_cycles.py [--out out/bench-cycles] [--jobs 2] [--release-ramp-s 0.3] [--no-figures]
 (the same as `hil reproduce --out DIR --experiment position-cycle,force-cycle,object-swap
 --estimator paper|contact --jobs 2`, plus the figures and the Markdown below)
 """
@@ -19,7 +19,7 @@ from pathlib import Path
 
 from hil.control.commands import GraspCycle
 from hil.experiments import reproduce as rp
-from hil.experiments.cycles import commands, quantity
+from hil.experiments.cycles import EXPERIMENT_CYCLE, commands, quantity
 from hil.experiments.figures import cycle_figure
 from hil.experiments.results import write_results
 from hil.experiments.tables import markdown_table, pattern_rows, swap_rows, transition_rows
@@ -36,15 +36,18 @@ def main() -> None:
     ap.add_argument("--out", type=Path, default=Path("out/bench-cycles"))
     ap.add_argument("--jobs", type=int, default=2)
     ap.add_argument("--rate-hz", type=float, default=10_000.0)
+    ap.add_argument("--release-ramp-s", type=float, default=None,
+                    help="cycle open/close ramp (default: hil.experiments.cycles.EXPERIMENT_CYCLE's 0.3 s)")
     ap.add_argument("--no-figures", action="store_true")
     a = ap.parse_args()
+    cycle = EXPERIMENT_CYCLE if a.release_ramp_s is None else GraspCycle(ramp_s=a.release_ramp_s)
     a.out.mkdir(parents=True, exist_ok=True)
     # compile (or load numba's cache) first: a stale cache would put a compile into the timed runs
     rp.run(rp.ReproduceConfig(experiments=EXPERIMENTS, patterns=(rp.PATTERNS[3],), rate_hz=a.rate_hz,
                               duration_s=0.5, jobs=1))
     for est in ("paper", "contact"):
         cfg = rp.ReproduceConfig(experiments=EXPERIMENTS, rate_hz=a.rate_hz, duration_s=10.0, jobs=a.jobs,
-                                 estimator=est, keep_logs=PLOTS)
+                                 estimator=est, keep_logs=PLOTS, cycle=cycle)
         res = rp.run(cfg)
         write_results(a.out / f"results-{est}.json", res)
         t = res.timing
@@ -68,9 +71,10 @@ def main() -> None:
             e, pn, sn, m = key
             log = res.logs[key]
             rec = next(x for x in res.trials if (x.experiment, x.pattern, x.sample_number, x.method) == key)
-            ref = commands(e, a.rate_hz, 10.0, GraspCycle())["reference"]
+            ref = commands(e, a.rate_hz, 10.0, cycle)["reference"]
             unit = "rad" if quantity(e) == "position" else "Nm"
-            cycle_figure(log, FIG_DIR / f"cycles_{e}_{est}.png", experiment=quantity(e),
+            suffix = "" if a.release_ramp_s is None else f"_ramp{a.release_ramp_s:g}"
+            cycle_figure(log, FIG_DIR / f"cycles_{e}_{est}{suffix}.png", experiment=quantity(e),
                          title=f"{e}, pattern {pn}, {rec.sample}, {m}\nestimator {est}: RMSE "
                                f"{rec.rmse_true:.4f} {unit} (truth); 0-4.4 s of 10 s",
                          reference=ref, span_s=(0.0, 4.4))

@@ -37,6 +37,7 @@ def test_cycle_experiments_results_keys_and_per_trial_fields(paper_run):
         assert set(s["transitions"]) == {"mrs", "proposed"}
     assert set(doc["summary"]["object-swap"]["vs_unchanged"]) == {"patterns", "all"}
     assert doc["meta"]["estimator_method"] == "paper"
+    assert doc["meta"]["cycle"]["ramp_s"] == cycles.EXPERIMENT_RAMP_S == 0.3
     # 4 samples C x 3 methods per cycle experiment; object-swap 4 swap orders + the layered object
     n = {e: sum(t["experiment"] == e for t in doc["trials"]) for e in doc["summary"]}
     assert n == {"position-cycle": 12, "force-cycle": 12, "object-swap": 15}
@@ -127,6 +128,7 @@ def test_reconvergence_on_a_known_log():
     log["true_in_contact"][505:507] = 0.0          # a 2 ms lift just after the touch: the same contact
     log["true_stiffness_nm_per_rad"][contact] = 2.0
     log["true_stiffness_nm_per_rad"][1000:1500] = 5.0   # a step inside the contact
+    log["true_stiffness_nm_per_rad"][505:507] = 0.0    # no tangent while lifted: not a step either
     log["est_ok"][:] = 1.0
     log["est_k"][:] = 0.0
     log["est_k"][540:1000] = 2.1      # within 10% from 40 ms after the touch

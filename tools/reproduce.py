@@ -57,6 +57,9 @@ def add_subparser(subparsers: Any) -> None:
     p.add_argument("--experiment", default="all", metavar="NAME",
                    help="position, force or all (default all: the paper's two), or a comma list of position, "
                         "force, position-cycle, force-cycle, object-swap")
+    p.add_argument("--release-ramp-s", type=finite_float(0, 1, lo_open=True), default=None, metavar="S",
+                   help="grasp-cycle experiments: open/close ramp of the cycle (default 0.3; "
+                        "hil demo --cycle uses 0.15, docs/transitions.md)")
     p.add_argument("--estimator", default=None, metavar="METHOD",
                    help="estimator of every trial: paper (eq. 7's 0.1 s window) or contact "
                         "(default: configs/gains.toml's estimator.method)")
@@ -108,10 +111,17 @@ def parse_rates(text: str) -> list[float]:
     return sorted(set(out))
 
 
+def _cycle(args: argparse.Namespace):
+    from hil.control.commands import GraspCycle
+    from hil.experiments.cycles import EXPERIMENT_CYCLE
+
+    ramp = getattr(args, "release_ramp_s", None)
+    return EXPERIMENT_CYCLE if ramp is None else GraspCycle(ramp_s=ramp)
+
+
 def parse_trials(specs: list[str] | None, experiments, patterns, samples, samples_path) -> tuple:
     """--trial values -> (experiment, pattern, sample number, method) tuples for ReproduceConfig.keep_logs."""
-    from hil.control.commands import GraspCycle
-    from hil.experiments.cycles import swap_trials
+    from hil.experiments.cycles import EXPERIMENT_CYCLE, swap_trials
     from hil.experiments.patterns import (
         ALL_EXPERIMENTS,
         ROW_OF,
@@ -126,7 +136,7 @@ def parse_trials(specs: list[str] | None, experiments, patterns, samples, sample
         pat = patterns[0]
         for e in experiments:
             rp = resolve_pattern(pat, samples, ROW_OF[e], samples_path)
-            num = swap_trials(rp, GraspCycle())[0][0] if e == "object-swap" else next(iter(rp.c))
+            num = swap_trials(rp, EXPERIMENT_CYCLE)[0][0] if e == "object-swap" else next(iter(rp.c))
             out.append((e, pat.number, num, "proposed"))
         return tuple(out)
     for spec in specs:
@@ -181,7 +191,7 @@ def run(args: argparse.Namespace) -> int:
         experiments=experiments, patterns=patterns, samples_path=samples_path, gains_path=args.gains,
         motor_path=args.motor, safety_path=args.safety,
         rate_hz=args.rate_hz, duration_s=args.duration_s, repeats=args.repeats, seed=args.seed,
-        jobs=args.jobs, estimator=args.estimator,
+        jobs=args.jobs, estimator=args.estimator, cycle=_cycle(args),
     )
     # Plan every run first: any bad input fails here, before a trial runs.
     main_plan = rp.plan(replace(base, keep_logs=keep))
@@ -319,9 +329,8 @@ def _write_outputs(main, sweep, out_dir: Path, figures: bool) -> None:
                  sample=name, method=m, rate_hz=main.rate_hz)
     if not figures:
         return
-    from hil.control.commands import GraspCycle
     from hil.experiments.cycles import commands as cycle_commands
-    from hil.experiments.cycles import quantity
+    from hil.experiments.cycles import cycle_from_meta, quantity
     from hil.experiments.figures import cycle_figure, pattern_figure, rate_figure, trial_figure
     from hil.experiments.patterns import CYCLE_EXPERIMENTS
 
@@ -338,7 +347,8 @@ def _write_outputs(main, sweep, out_dir: Path, figures: bool) -> None:
         title = (f"{e} experiment, pattern {pn}, sample {sn} ({rec.sample}), {m}: "
                  f"RMSE {rec.rmse_true:.4f} {unit} true, {rec.rmse_measured:.4f} {unit} measured")
         if e in CYCLE_EXPERIMENTS:
-            ref = cycle_commands(e, main.rate_hz, len(log) / main.rate_hz, GraspCycle())["reference"]
+            cyc = cycle_from_meta(main.meta.get("cycle"))
+            ref = cycle_commands(e, main.rate_hz, len(log) / main.rate_hz, cyc)["reference"]
             cycle_figure(log, out_dir / f"{_trial_name(key)}.png", experiment=quantity(e), title=title,
                          reference=ref)
             continue

@@ -34,8 +34,8 @@ Per trial, beside the RMSE (:func:`transition_metrics`):
 - events: every true contact onset (the plant's ``true_in_contact`` rising;
   touches less than ``MERGE_S`` apart are one contact, contacts shorter than
   ``MIN_CONTACT_S`` are bounces and not counted) and every step of the true
-  tangent stiffness inside a contact (more than ``STEP_RATIO`` in one tick: the
-  layered object's core);
+  tangent stiffness inside a contact (more than ``STEP_RATIO`` in one tick, the
+  finger touching on both: the layered object's core);
 - re-convergence time of each event: from the event until the estimated K
   stays within ``K_TOLERANCE`` (10%) of the true tangent, where "stays" is checked
   up to the next event, the end of the contact less ``RELEASE_MARGIN_S``, or
@@ -47,6 +47,8 @@ Per trial, beside the RMSE (:func:`transition_metrics`):
 """
 
 from __future__ import annotations
+
+from dataclasses import asdict
 
 import numpy as np
 
@@ -60,6 +62,13 @@ from hil.sim.plant import MotorFile
 from hil.sim.samples import CHANGING_SAMPLES_PATH, Sample, load_sample_file
 
 LAYERED_SAMPLE = "skinned_spring"   # configs/samples/changing.toml
+# The experiments' cycle: GraspCycle's defaults (five grasps in 10 s, open 0.15 rad) with 0.3 s
+# open/close ramps instead of 0.15 s. Measured (docs/transitions.md): with 0.15 s the replays
+# are thrown past the safety's position_min at the release of hard springs (proposed 2 of 16
+# position-cycle trials, 5 of 20 object-swap); with 0.3 s none is. ReproduceConfig.cycle
+# (hil reproduce --release-ramp-s) runs any other.
+EXPERIMENT_RAMP_S = 0.3
+EXPERIMENT_CYCLE = GraspCycle(ramp_s=EXPERIMENT_RAMP_S)
 MERGE_S = 0.02
 MIN_CONTACT_S = 0.1
 STEP_RATIO = 0.2
@@ -150,6 +159,18 @@ def swap_trials(rp: PatternSamples, cycle: GraspCycle) -> list[tuple[int, str, t
     return out
 
 
+def cycle_meta(cycle: GraspCycle) -> dict:
+    """The cycle as JSON (results meta["cycle"])."""
+    return {k: (list(v) if isinstance(v, tuple) else v) for k, v in asdict(cycle).items()}
+
+
+def cycle_from_meta(meta: dict | None) -> GraspCycle:
+    """The cycle a results file was run with (EXPERIMENT_CYCLE if it does not say)."""
+    if not meta:
+        return EXPERIMENT_CYCLE
+    return GraspCycle(**{k: (tuple(v) if isinstance(v, list) else v) for k, v in meta.items()})
+
+
 def check_cycle_rate(rate_hz: float, cycle: GraspCycle) -> None:
     try:
         cycle.check_rate(rate_hz)
@@ -181,7 +202,8 @@ def events(log: np.ndarray, rate_hz: float) -> list[tuple[int, int, str]]:
         out.append((a, b, "contact"))
         seg = kt[a:b]
         with np.errstate(divide="ignore", invalid="ignore"):
-            jump = np.abs(seg[1:] / seg[:-1] - 1.0) > STEP_RATIO
+            # both ticks touching: a lift-off shorter than MERGE_S inside the contact is no step
+            jump = (seg[:-1] > 0) & (seg[1:] > 0) & (np.abs(seg[1:] / seg[:-1] - 1.0) > STEP_RATIO)
         last = -10**9
         for j in np.flatnonzero(jump):
             if j - last > MERGE_S * rate_hz:   # one step, however many ticks it takes

@@ -93,6 +93,7 @@ class ReproduceConfig:
     seed: int = 0
     jobs: int = 0                       # 0: os.cpu_count()
     estimator: str | None = None        # None: configs/gains.toml's estimator.method; else overrides it
+    cycle: GraspCycle | None = None     # grasp-cycle experiments; None: cycles.EXPERIMENT_CYCLE
     # (experiment, pattern, sample number, method) whose full log is kept (time-series figure)
     keep_logs: tuple[tuple[str, int, int, str], ...] = ()
 
@@ -167,7 +168,7 @@ def plan(config: ReproduceConfig) -> Plan:
     plant_cfg = load_plant_config(config.motor_path)
     limits = load_safety_config(config.safety_path).limits
     if any(e in CYCLE_EXPERIMENTS for e in config.experiments):
-        cycles.check_cycle_rate(config.rate_hz, GraspCycle())
+        cycles.check_cycle_rate(config.rate_hz, _cycle_of(config))
     if "object-swap" in config.experiments:
         for name in cycles.layered_samples():
             if name in samples:
@@ -186,7 +187,7 @@ def plan(config: ReproduceConfig) -> Plan:
             raise UsageError(f"trial {pn}:{sn}:{m}: pattern {pn} of the {e} experiment is not selected")
         if m not in METHODS:
             raise UsageError(f"unknown method {m!r}: choose from {', '.join(METHODS)}")
-        if sn not in _c_numbers(rp):
+        if sn not in _c_numbers(rp, _cycle_of(config)):
             raise UsageError(
                 f"trial {pn}:{sn}:{m}: sample {sn} is not replayed on in pattern {pn} of the {e} "
                 f"experiment (its samples C are {', '.join(str(n) for n in rp.c)})"
@@ -203,7 +204,7 @@ def plan(config: ReproduceConfig) -> Plan:
                 demos.setdefault(d.key, d)
             ka, kb = (de, r, pat.sample_a), (de, r, pat.sample_b)
             targets = ([(num, name, ()) for num, name in rp.c.items()] if e != "object-swap"
-                       else cycles.swap_trials(rp, GraspCycle()))
+                       else cycles.swap_trials(rp, _cycle_of(config)))
             for num, name, swaps in targets:
                 for method, da, db in (("mrs-a", ka, None), ("mrs-b", kb, None), ("proposed", ka, kb)):
                     replays.append(ReplayTask(
@@ -235,10 +236,14 @@ def estimator_name(gains: GainsConfig) -> str:
     return str(getattr(gains.estimator, "method", "paper"))
 
 
-def _c_numbers(rp: PatternSamples) -> list[int]:
+def _cycle_of(config: ReproduceConfig) -> GraspCycle:
+    return config.cycle if config.cycle is not None else cycles.EXPERIMENT_CYCLE
+
+
+def _c_numbers(rp: PatternSamples, cycle: GraspCycle) -> list[int]:
     """The numbers a replay target of this pattern goes by (object-swap: its sequences)."""
     if rp.experiment == "object-swap":
-        return [num for num, _, _ in cycles.swap_trials(rp, GraspCycle())]
+        return [num for num, _, _ in cycles.swap_trials(rp, cycle)]
     return list(rp.c)
 
 
@@ -248,8 +253,7 @@ _CTX: dict = {}
 
 
 def _init_worker(gains: GainsConfig, plant_cfg: MotorFile, samples: dict[str, Sample], rate_hz: float,
-                 duration_s: float, limits: LimitsConfig) -> None:
-    cycle = GraspCycle()
+                 duration_s: float, limits: LimitsConfig, cycle: GraspCycle = cycles.EXPERIMENT_CYCLE) -> None:
     _CTX.update(
         gains=gains, plant=plant_cfg, samples=samples, rate_hz=rate_hz, limits=limits,
         plant_cycle=cycles.cycle_plant(plant_cfg, cycle),
@@ -445,7 +449,7 @@ def run(config: ReproduceConfig | Plan, progress: ProgressFn | None = None) -> R
     jobs = cfg.jobs or os.cpu_count() or 1
     wall0 = time.perf_counter()
     _warm_up(p.gains, p.plant, p.samples, cfg.rate_hz, p.limits)
-    init_args = (p.gains, p.plant, p.samples, cfg.rate_hz, cfg.duration_s, p.limits)
+    init_args = (p.gains, p.plant, p.samples, cfg.rate_hz, cfg.duration_s, p.limits, _cycle_of(cfg))
     total, done = p.n_tasks, 0
 
     demo_tables: dict[tuple[str, int, int], np.ndarray] = {}
@@ -555,6 +559,8 @@ def _collect(p: Plan, jobs: int, wall_s: float, demo_info: dict, replay_out: lis
             "safety_limits": p.limits.model_dump(),
             "adaptation_method": p.gains.adaptation.method,
             "estimator_method": estimator_name(p.gains),
+            **({"cycle": cycles.cycle_meta(_cycle_of(cfg))} if any(e in CYCLE_EXPERIMENTS for e in cfg.experiments)
+               else {}),
             "experiments": list(cfg.experiments),
             "patterns": [pt.number for pt in cfg.patterns],
             "pattern_samples": {
