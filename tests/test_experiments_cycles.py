@@ -62,17 +62,17 @@ def test_cycle_experiments_reduce_the_error_and_the_paper_window_takes_about_100
     _, doc = paper_run
     for e in ("position-cycle", "force-cycle", "object-swap"):
         a = doc["summary"][e]["truth"]["all"]
-        # measured: position-cycle -87%, force-cycle -97%, object-swap -87% (pattern 3, 2 kHz, 4 s)
+        # measured: position-cycle -88%, force-cycle -97%, object-swap -88% (pattern 3, 2 kHz, 4 s)
         assert a["reduction"] > 0.6, e
         assert a["p"] < 0.05, e
         assert doc["summary"][e]["success"]["all"]["proposed"]["n_failed"] == 0, e
         tr = doc["summary"][e]["transitions"]["proposed"]
-        # the paper's 0.1 s window mixes free-space samples for ~100 ms: measured medians 93-95 ms
+        # the paper's 0.1 s window mixes free-space samples for ~100 ms: measured medians 91-93 ms
         assert 0.05 < tr["reconvergence_median_s"] < 0.2, e
-        # measured: peak |true force - force command| in the first 50 ms at most 0.098 N m
+        # measured: peak |true force - force command| in the first 50 ms at most 0.091 N m
         assert 0.0 < tr["peak_force_error_50ms_max_nm"] < 0.25, e
     vs = doc["summary"]["object-swap"]["vs_unchanged"]["all"]
-    # measured: swapped +1.3%, layered -5.8% against the same pattern's unchanged objects
+    # measured: swapped +2.6%, layered -8.2% against the same pattern's unchanged objects
     assert abs(vs["swap_vs_unchanged"]) < 0.25
     assert vs["swap_mrs_mean"] > 3 * vs["swap_proposed_mean"]
     swaps = [t for t in doc["trials"] if t["experiment"] == "object-swap"]
