@@ -107,7 +107,8 @@ def test_bad_experiment_and_estimator_one_line_exit_2(tmp_path, capsys):
     for args, msg in ((["--experiment", "position,cycles"], "unknown experiment 'cycles'"),
                       (["--experiment", "position-cycle", "--estimator", "kalman"], "estimator 'kalman'"),
                       (["--experiment", "position-cycle", "--rate-hz", "1000"], "below 1500 Hz"),
-                      (["--experiment", "object-swap", "--trial", "3:balloons:proposed"], "go by number")):
+                      (["--experiment", "object-swap", "--trial", "3:balloons:proposed"], "go by number"),
+                      (["--experiment", "position", "--release-ramp-s", "0.3"], "select position-cycle")):
         out = tmp_path / "x"
         assert main(["reproduce", "--out", str(out), *args]) == 2
         err = capsys.readouterr().err.strip().splitlines()

@@ -177,6 +177,9 @@ def run(args: argparse.Namespace) -> int:
 
     experiments = parse_experiments(args.experiment)
     patterns = parse_patterns(args.patterns)
+    if args.release_ramp_s is not None and all(e in ("position", "force") for e in experiments):
+        raise UsageError("--release-ramp-s shapes the grasp-cycle experiments: select position-cycle, "
+                         "force-cycle or object-swap with --experiment")
     if args.random_samples is not None:
         if any(e not in ("position", "force") for e in experiments):
             raise UsageError("--random-samples runs the paper's position and force experiments only")
