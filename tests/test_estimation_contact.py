@@ -93,8 +93,8 @@ def _reconvergence_ms(method: str, sample: str, cycle: str) -> np.ndarray:
 def test_position_cycle_reconverges_within_20_ms_median_40_ms_worst(sample):
     """MRS replay of a position-cycle demonstration, every Table 2 sample: from the true contact
     onset until K stays within 10% of the true tangent for the next 0.2 s. Measured
-    (python -m hil.experiments.reconvergence): median 10.0-12.8 ms, worst 18.5 ms (sponges);
-    the paper's window: median 90-153 ms."""
+    (python -m hil.experiments.reconvergence): median 6.0-10.7 ms, worst 11.1 ms (hard
+    springs); the paper's window: median 90-153 ms."""
     t_ms = _reconvergence_ms("contact", sample, "position")
     assert len(t_ms) >= 1
     assert np.median(t_ms) <= 20.0
@@ -106,8 +106,9 @@ def test_position_cycle_reconverges_within_20_ms_median_40_ms_worst(sample):
 def test_paper_window_takes_about_100_ms_and_contact_beats_it_in_force_cycles():
     """The baseline's figure (paper window: median 90 ms on position cycles of hard springs,
     140 ms on force cycles of balloons) and the force cycle, where the contact estimator is
-    faster than the paper's but misses 20 ms (measured median 55 ms on balloons: the finger
-    stands still during the hand-over, so the window has little motion to fit)."""
+    faster than the paper's but misses 20 ms on the soft samples (measured median 52 ms on
+    balloons: the finger stands still during the hand-over, so the window has little motion
+    to fit)."""
     assert 70.0 <= np.median(_reconvergence_ms("paper", "hard_springs", "position")) <= 130.0
     paper = np.median(_reconvergence_ms("paper", "balloons", "force"))
     contact = np.median(_reconvergence_ms("contact", "balloons", "force"))
