@@ -1,8 +1,8 @@
 """The cause of the damping leak into K (docs/excitation.md), as measured by
-hil.experiments.estimator_study: with the sample's damping the K estimate 0.2 s after
-contact is far off, without it K is right; where the motion is small, feeding the exact
-finger angle instead of the encoder's removes most of the error (regression dilution by
-quantization noise)."""
+hil.experiments.estimator_study (the paper's window, estimator.method = "paper"): with the
+sample's damping the K estimate 0.2 s after contact is far off, without it K is right;
+where the motion is small, feeding the exact finger angle instead of the encoder's removes
+most of the error (regression dilution by quantization noise)."""
 
 from __future__ import annotations
 
@@ -21,12 +21,13 @@ def _sample(experiment: str, k: float):
 @pytest.mark.timeout(600)
 def test_damping_leaks_into_k_and_quantization_dilutes_d():
     soft = _sample("position", 0.59)       # k 0.59 N m/rad, b 2.64 /rad, d 0.0256 N m s/rad
-    k_err, _ = errors(soft, "position", 0.001, True)
-    k_err_undamped, _ = errors(soft.model_copy(update={"damping_nms_per_rad": 0.0}), "position", 0.001, True)
+    k_err, _ = errors(soft, "position", 0.001, True, method="paper")
+    k_err_undamped, _ = errors(soft.model_copy(update={"damping_nms_per_rad": 0.0}), "position", 0.001, True,
+                               method="paper")
     assert k_err > 0.15                    # measured +26%
     assert abs(k_err_undamped) < 0.02      # measured +0.1%
     stiff = _sample("force", 2.99)         # k 2.99, b 1.61, d 0.034
-    k_q, d_q = errors(stiff, "force", 0.001, True)
-    k_x, d_x = errors(stiff, "force", 0.001, False)
+    k_q, d_q = errors(stiff, "force", 0.001, True, method="paper")
+    k_x, d_x = errors(stiff, "force", 0.001, False, method="paper")
     assert k_q > 0.04 and d_q < -0.8       # measured +7.5% and -112%
     assert abs(k_x) < 0.02 and abs(d_x) < 0.1   # measured +1.0% and -2%
