@@ -248,14 +248,16 @@ def contact_step(r, ring, normal, rhs, work, p0, p1, p2, y, force_nm):
     # M from the excitation band where it has it, else none; D's prior likewise
     m = 0.0
     d = 0.0
+    d_weight2 = r.d_ridge2
     if r.separate_md == 1 and r.in_contact == 1 and r.md_ok == 1:
         m = r.md_m
         d = r.md_d
-    return _solve_tangent(r, normal, rhs, work, m, d, p2)
+        d_weight2 = 1.0  # the band's D weighs as a 1 rad/s spread of x': it dominates the window's
+    return _solve_tangent(r, normal, rhs, work, m, d, p2, d_weight2)
 
 
 @njit(cache=True)
-def _solve_tangent(r, normal, rhs, work, m, d0, x0):
+def _solve_tangent(r, normal, rhs, work, m, d0, x0, d_weight2):
     """D, K (tangent at x0), C, H of the window with M given: the centred quadratic fit with
     priors D = d0 and C = 0 (ridge). Scratch: rows 5-9 of ``work``."""
     s0 = normal[3, 3]
@@ -273,7 +275,7 @@ def _solve_tangent(r, normal, rhs, work, m, d0, x0):
     u4 = s4 + c * (4.0 * s3 + c * (6.0 * s2 + c * (4.0 * s1 + c * s0)))
     a = work[5:9, 0:4]
     b = work[9, 0:4]
-    lam_d = s0 * r.d_ridge2
+    lam_d = s0 * d_weight2
     a[0, 0] = normal[1, 1] + lam_d
     a[0, 1] = normal[1, 2] + c * normal[1, 3]
     a[0, 2] = r.qp1 + c * (2.0 * normal[1, 2] + c * normal[1, 3])

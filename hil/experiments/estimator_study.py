@@ -8,6 +8,7 @@ plant_step) except that it can feed the controller the true finger angle instead
 quantized one, which is the point of the study.
 
 Run: .venv/bin/python -m hil.experiments.estimator_study [--rows 3 --sample-seed 7] [--estimator paper]
+     [--separate-md]
 """
 
 from __future__ import annotations
@@ -44,10 +45,16 @@ def _loop(n, plant, quantized, k_est, k_true, d_est, c, table, vel, acc, err, fb
         plant_step(plant, tau)
 
 
+ESTIMATOR_SETTINGS: dict = {}   # extra estimator settings for the whole study (--separate-md)
+
+
 def _scaled(g: GainsConfig, scale: float, method: str | None = None) -> GainsConfig:
     g = g.model_copy(update={"excitation": g.excitation.model_copy(update={"scale": scale})})
+    upd = dict(ESTIMATOR_SETTINGS)
     if method is not None:
-        g = g.model_copy(update={"estimator": g.estimator.model_copy(update={"method": method})})
+        upd["method"] = method
+    if upd:
+        g = g.model_copy(update={"estimator": g.estimator.model_copy(update=upd)})
     return g
 
 
@@ -110,7 +117,11 @@ def main() -> None:
     ap.add_argument("--json", type=Path, default=None)
     ap.add_argument("--estimator", choices=("paper", "contact"), default=None,
                     help="estimator.method (default: configs/gains.toml's)")
+    ap.add_argument("--separate-md", action="store_true",
+                    help="contact estimator with M and D from the excitation band (estimator.separate_md)")
     args = ap.parse_args()
+    if args.separate_md:
+        ESTIMATOR_SETTINGS["separate_md"] = True
     print(markdown_head(), flush=True)
     res = study(args.rows, args.sample_seed, args.estimator)
     if args.json:
