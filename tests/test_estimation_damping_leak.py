@@ -31,3 +31,21 @@ def test_damping_leaks_into_k_and_quantization_dilutes_d():
     k_x, d_x = errors(stiff, "force", 0.001, False, method="paper")
     assert k_q > 0.04 and d_q < -0.8       # measured +7.5% and -112%
     assert abs(k_x) < 0.02 and abs(d_x) < 0.1   # measured +1.0% and -2%
+
+
+@pytest.mark.slow
+@pytest.mark.timeout(600)
+def test_excitation_band_separates_damping_at_scale_0_01(monkeypatch):
+    """The contact estimator with M and D from the high-passed excitation band
+    (estimator.separate_md) at 10x the default excitation: on the two soft damped position
+    samples the K leak is gone and D is found (measured, estimator_study --estimator contact
+    --separate-md: K +0.6% / -2.1%, D -3% / -6%); the window alone at the same scale leaves
+    K +19% / +5% and D -13% / -16%."""
+    from hil.experiments import estimator_study
+
+    monkeypatch.setitem(estimator_study.ESTIMATOR_SETTINGS, "separate_md", True)
+    for k_ref in (0.59, 0.89):
+        s = _sample("position", k_ref)     # d 0.0256 and 0.0483 N m s/rad
+        k_err, d_err = errors(s, "position", 0.01, True, method="contact")
+        assert abs(k_err) < 0.05
+        assert abs(d_err) < 0.15

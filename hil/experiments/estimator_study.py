@@ -8,13 +8,14 @@ plant_step) except that it can feed the controller the true finger angle instead
 quantized one, which is the point of the study.
 
 Run: .venv/bin/python -m hil.experiments.estimator_study [--rows 3 --sample-seed 7] [--estimator paper]
-     [--separate-md]
+     [--separate-md] [--set KEY=VALUE ...]
 """
 
 from __future__ import annotations
 
 import argparse
 import json
+import tomllib
 from pathlib import Path
 
 import numpy as np
@@ -119,9 +120,14 @@ def main() -> None:
                     help="estimator.method (default: configs/gains.toml's)")
     ap.add_argument("--separate-md", action="store_true",
                     help="contact estimator with M and D from the excitation band (estimator.separate_md)")
+    ap.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
+                    help="an [estimator] setting for the whole study, e.g. md_skip_s=0.1 (repeatable)")
     args = ap.parse_args()
     if args.separate_md:
         ESTIMATOR_SETTINGS["separate_md"] = True
+    for item in args.set:
+        key, _, value = item.partition("=")
+        ESTIMATOR_SETTINGS[key] = tomllib.loads(f"v = {value}")["v"]
     print(markdown_head(), flush=True)
     res = study(args.rows, args.sample_seed, args.estimator)
     if args.json:

@@ -4,6 +4,7 @@ Table 2 sample, paper and contact estimator side by side.
 
 Run: .venv/bin/python -m hil.experiments.reconvergence [--estimators paper,contact]
      [--cycles position,force] [--samples balloons,...] [--rate-hz 10000] [--duration-s 10]
+     [--set separate_md=true ...]
 
 For every true contact (``true_in_contact`` rising edge, ground truth) that lasts at least
 ``min_contact_s``: the time from the true onset until the estimated K stays within ``tol``
@@ -15,6 +16,7 @@ whole horizon (the figure is then a lower bound, flagged ``settled`` False).
 from __future__ import annotations
 
 import argparse
+import tomllib
 
 import numpy as np
 
@@ -84,11 +86,17 @@ def main() -> None:
     ap.add_argument("--samples", default=",".join(load_samples()))
     ap.add_argument("--rate-hz", type=float, default=10_000.0)
     ap.add_argument("--duration-s", type=float, default=10.0)
+    ap.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
+                    help="an [estimator] setting for this run, e.g. separate_md=true (repeatable)")
     a = ap.parse_args()
+    settings = {}
+    for item in a.set:
+        key, _, value = item.partition("=")
+        settings[key] = tomllib.loads(f"v = {value}")["v"]
     print("| estimator | cycle | sample | contacts | median (ms) | worst (ms) | all settled |")
     print("| --- | --- | --- | --- | --- | --- | --- |")
     for method in a.estimators.split(","):
-        g = with_estimator(load_gains(), method)
+        g = with_estimator(load_gains(), method, **settings)
         for kind in a.cycles.split(","):
             for name in a.samples.split(","):
                 rc = reconvergence_s(cycle_replay_log(g, name, kind, a.rate_hz, a.duration_s), a.rate_hz)
