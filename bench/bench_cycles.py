@@ -4,7 +4,8 @@ estimator and with the contact estimator, side by side: the figures of docs/tran
 For each estimator: one run of the three experiments together (four patterns, 10 kHz,
 10 s trials, --jobs 2), its wall time (the issue's target: <= 30 s on two cores), the
 per-pattern ground-truth table, the contact/release table, the object-swap table, and a
-full-cycle figure of one proposed trial per experiment (docs/figures/cycles_*.png).
+full-cycle figure of one proposed trial per experiment (docs/figures/cycles_<experiment>_<estimator>.png)
+and the Figs. 6/7-form pattern figure per experiment (docs/figures/cycles_fig_*.png).
 Writes the results JSON of each run to --out.
 
 Run: .venv/bin/python bench/bench_cycles.py [--out out/bench-cycles] [--jobs 2] [--release-ramp-s 0.3] [--no-figures]
@@ -20,7 +21,7 @@ from pathlib import Path
 from hil.control.commands import GraspCycle
 from hil.experiments import reproduce as rp
 from hil.experiments.cycles import EXPERIMENT_CYCLE, commands, quantity
-from hil.experiments.figures import cycle_figure
+from hil.experiments.figures import cycle_figure, pattern_figure
 from hil.experiments.results import write_results
 from hil.experiments.tables import markdown_table, pattern_rows, swap_rows, transition_rows
 
@@ -67,13 +68,15 @@ def main() -> None:
         print()
         if a.no_figures:
             continue
+        suffix = "" if a.release_ramp_s is None else f"_ramp{a.release_ramp_s:g}"
+        for e in EXPERIMENTS:   # the form of the paper's Figs. 6/7, ground truth
+            pattern_figure(res, e, FIG_DIR / f"cycles_fig_{e}_{est}{suffix}.png", "truth")
         for key in PLOTS:
             e, pn, sn, m = key
             log = res.logs[key]
             rec = next(x for x in res.trials if (x.experiment, x.pattern, x.sample_number, x.method) == key)
             ref = commands(e, a.rate_hz, 10.0, cycle)["reference"]
             unit = "rad" if quantity(e) == "position" else "Nm"
-            suffix = "" if a.release_ramp_s is None else f"_ramp{a.release_ramp_s:g}"
             cycle_figure(log, FIG_DIR / f"cycles_{e}_{est}{suffix}.png", experiment=quantity(e),
                          title=f"{e}, pattern {pn}, {rec.sample}, {m}\nestimator {est}: RMSE "
                                f"{rec.rmse_true:.4f} {unit} (truth); 0-4.4 s of 10 s",
