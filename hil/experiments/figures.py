@@ -75,11 +75,12 @@ def pattern_figure(res: Results, experiment: str, path: str | Path, basis: str =
         ax.set_ylim(0, ymax * 1.25)
     for ax, (_, _, c) in zip(axes, panels, strict=True):
         _bracket(ax, 0, 1, ymax * 1.05, c["stars"])
-    what = "position" if experiment == "position" else "force"
+    what = "force" if UNITS[experiment] == "Nm" else "position"
     axes[0].set_ylabel(f"RMSE of {what} [{UNITS[experiment]}]")
     src = "ground truth" if basis == "truth" else "measured (filtered encoder / RFOB)"
     fig.suptitle(
-        f"{experiment.capitalize()}-control recordings, {res.rate_hz / 1000:g} kHz, {src}  "
+        f"{experiment.capitalize() + '-control recordings' if experiment in ('position', 'force') else experiment}, "
+        f"{res.rate_hz / 1000:g} kHz, {src}  "
         f"(* p<0.05, ** p<0.01, *** p<0.001, n.s. p>=0.05; Welch's t-test)",
         fontsize=9,
     )
