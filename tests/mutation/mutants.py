@@ -39,6 +39,9 @@ LAW = "hil/control/law.py"
 ALPHA = "hil/adaptation/alpha.py"
 EXC = "hil/control/excitation.py"
 EST = "hil/estimation/impedance.py"
+EST_WINDOW = "hil/estimation/window.py"
+EST_CONTACT = "hil/estimation/contact.py"
+CONTACT_TESTS = ("tests/test_estimation_contact.py",)
 OBS = "hil/control/observers.py"
 METHOD = "hil/control/method.py"
 SUP = "hil/runtime/supervisor.py"
@@ -101,14 +104,16 @@ MUTANTS: tuple[Mutant, ...] = (
     Mutant("excitation-cosine", EXC, "s += math.sin(w * t)", "s += math.cos(w * t)", EQUATIONS,
            "eq. (9) sines, not cosines"),
     # --- estimator, eq. (7)
-    Mutant("estimator-downdate-broken", EST, "normal[1, 2] -= q1 * q2", "normal[1, 2] -= q1 * q1",
+    Mutant("estimator-downdate-broken", EST_WINDOW, "normal[1, 2] -= q1 * q2", "normal[1, 2] -= q1 * q1",
            EQUATIONS, "issue: the drift test ended on an exact recompute", ci=True),
-    Mutant("estimator-rhs-downdate-sign", EST, "rhs[2] -= q2 * qy", "rhs[2] += q2 * qy", EQUATIONS,
+    Mutant("estimator-rhs-downdate-sign", EST_WINDOW, "rhs[2] -= q2 * qy", "rhs[2] += q2 * qy", EQUATIONS,
            "running sum of the K column's right-hand side"),
     Mutant("estimator-velocity-regressor-sign", EST, "p1 = g * (r.y1 - r.y2)", "p1 = g * (r.y2 - r.y1)",
            EQUATIONS, "x'_f of the filter cascade (D column)"),
     Mutant("estimator-force-unfiltered", EST, "r.ff = a * r.ff + (1.0 - a) * force_nm", "r.ff = force_nm",
            EQUATIONS, "the force needs the same Q(s) as the position"),
+    Mutant("contact-window-not-restarted", EST_CONTACT, "        r.count = 0\n", "        r.count = r.count\n",
+           CONTACT_TESTS, "the contact estimator must drop the free-space samples at a touch"),
     # --- observers, eqs. (2)-(3)
     Mutant("observer-output-sign", OBS, "r.out_nm = r.state - jgv", "r.out_nm = r.state + jgv", UNITS,
            "DOB/RFOB estimate", ci=True),
