@@ -1,18 +1,38 @@
-"""A simulated socketcand daemon on 127.0.0.1, for python-can's ``socketcand`` client.
+"""A simulated socketcand daemon on 127.0.0.1: the amplifier as one node on the bus it serves.
 
-The exchange python-can's client (can/interfaces/socketcand/socketcand.py) expects,
-as the real daemon (linux-can/socketcand) speaks it::
+It speaks socketcand's protocol document (linux-can/socketcand, doc/protocol.md) and
+answers where the document is silent as the daemon's sources do (state_nobus.c,
+state_bcm.c, state_raw.c)::
 
     server: < hi >
-    client: < open can0 >        server: < ok >      (or < error unknown bus >)
-    client: < rawmode >          server: < ok >
-    client: < send 101 8 0 1 2 3 4 5 6 7 >           (hex bytes, no padding)
-    server: < frame 181 1765000000.000250 0011223344556677 > (epoch seconds.microseconds)
+    client: < open can0 >     server: < ok >       (BCM mode)
+                              or < error could not open bus > and the connection closes
+    client: < rawmode >       server: < ok >       (< bcmmode > switches back: < ok >)
+    client: < send 101 8 0 1 2 3 4 5 6 7 >         (no reply, in either mode)
+    raw:  < frame 181 1765000000.000250 0011223344556677 >   (epoch seconds.microseconds)
+    BCM:  < frame 181 1765000000.000250 00 11 22 33 44 55 66 77 >  (subscribed ids only)
 
-Each reply is sent as one TCP segment, because the client reads the handshake
-replies with single ``recv`` calls and compares them literally. One client at a
-time; when it disconnects the server waits for the next one (the amplifier's
-watchdog meanwhile takes the torque off).
+BCM mode keeps per client: cyclic send jobs (``add`` / ``update`` / ``delete``, the
+broadcast manager's TX_SETUP / TX_DELETE: the first frame one interval after ``add``,
+none with a zero interval) and receive jobs (``subscribe`` every frame of an id,
+``filter`` only when the masked content changes, both throttled to one frame per
+interval, the latest held back; ``unsubscribe`` deletes either). ``echo`` answers
+``< echo >`` in both modes. A command that is wrong in its mode, or a switch to the
+mode already in force, gets ``< error unknown command >``; a malformed one is dropped
+without a reply (the daemon only logs it). ``controlmode``, ``isotpmode``,
+``muxfilter`` and bit-timing commands are not served (``< error unknown command >``).
+
+Several clients (as the daemon forks one process per client): every client that opened
+the bus receives the frames of the bus, the amplifier's and those another client sent
+(a CAN_RAW socket sees the other sockets' frames, not its own), so ``candump`` or a
+second python-can client can monitor beside ``hil``. One client controls: the first
+that sends a frame; its frames reach the amplifier until it disconnects. The others
+listen only: their frames are dropped without a reply (counted in ``listen_only_drops``),
+as a controller in listen-only mode sends nothing; that keeps a monitor from driving
+the amplifier behind the host's back.
+
+Each reply goes out as one TCP segment: python-can's client reads the handshake replies
+with single ``recv`` calls and compares them literally.
 """
 
 from __future__ import annotations
@@ -20,11 +40,72 @@ from __future__ import annotations
 import contextlib
 import socket
 import time
+from dataclasses import dataclass, field
 
 from firmware_protocol.enums import MessageType
 from hil.sim.ports import CanIdMap, DevicePort, Frame
 
 RAWMODE_QUIET_S = 0.005
+# a listening client that stops reading is dropped once this much output waits for it
+LISTENER_BACKLOG_BYTES = 1 << 20
+# socketcand's error class for a damaged frame: CAN_ERR_PROT (linux/can/error.h)
+CAN_ERR_PROT = 0x008
+UNKNOWN = "< error unknown command >"
+Ident = tuple[int, bool]  # (arbitration id, 29-bit)
+
+
+@dataclass
+class _TxJob:
+    ident: Ident
+    data: bytes
+    interval_s: float
+    due: float  # perf_counter time of the next frame (inf: no timer)
+
+
+@dataclass
+class _RxJob:
+    interval_s: float
+    mask: bytes | None  # None: subscribe (every frame); bytes: filter on masked content
+    last_sent: float = -1e300
+    last_masked: bytes | None = None
+    held: tuple[float, bytes] | None = None  # throttled: the latest frame, sent when due
+
+
+@dataclass
+class _Session:
+    sock: socket.socket
+    number: int
+    mode: str = "hi"  # hi (awaiting open) -> bcm <-> raw
+    buf: str = ""
+    out: bytearray = field(default_factory=bytearray)
+    quiet_until: float = 0.0
+    held: list[str] = field(default_factory=list)
+    tx_jobs: dict[Ident, _TxJob] = field(default_factory=dict)
+    rx_jobs: dict[Ident, _RxJob] = field(default_factory=dict)
+
+
+def _hex(word: str) -> int:
+    return int(word, 16)
+
+
+def _parse_frame(words: list[str]) -> tuple[Ident, bytes] | None:
+    """``ID DLC [byte]*`` as socketcand's sscanf reads it: an id of exactly 8 hex digits is
+    29-bit; DLC 0..8 followed by exactly DLC bytes; otherwise None (dropped)."""
+    if len(words) < 2:
+        return None
+    try:
+        arb, n = _hex(words[0]), int(words[1])
+        data = bytes(_hex(b) & 0xFF for b in words[2:])
+    except ValueError:
+        return None
+    if not 0 <= n <= 8 or len(data) != n:
+        return None
+    return (arb, len(words[0]) == 8), data
+
+
+def _ident_text(ident: Ident) -> str:
+    arb, ext = ident
+    return f"{arb & 0x1FFFFFFF:08X}" if ext else f"{arb & 0x7FF:03X}"
 
 
 class SocketcandServer(DevicePort):
@@ -42,87 +123,136 @@ class SocketcandServer(DevicePort):
         self.listener = socket.socket(socket.AF_INET, socket.SOCK_STREAM)
         self.listener.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)
         self.listener.bind((host, port))
-        self.listener.listen(4)
+        self.listener.listen(8)
         self.listener.setblocking(False)
         self.host, self.port = self.listener.getsockname()[:2]
         self.description = f"socketcand on {self.host}:{self.port} channel {channel}"
-        self.client: socket.socket | None = None
-        self.mode = "closed"  # closed -> hi (awaiting open) -> bcm -> raw
-        self._buf = ""
-        self._t0 = time.time()
-        self.sessions = 0
-        self.refused = 0
-        self._quiet_until = 0.0
-        self._held: list[tuple[MessageType, bytes]] = []
-        self.held_back = 0  # frames held in the moment after rawmode's ok
+        self.sessions: list[_Session] = []
+        self.controller: _Session | None = None
+        self.connections = 0      # clients accepted so far
+        self.refused = 0          # commands dropped as malformed or unknown
+        self.listen_only_drops = 0
+        self.held_back = 0        # frames held in the moment after rawmode's ok
+        self._out_frames: list[Frame] = []
+
+    # compatibility with single-client callers: the controlling (else the newest) client
+    @property
+    def client(self) -> socket.socket | None:
+        s = self.controller or (self.sessions[-1] if self.sessions else None)
+        return s.sock if s is not None else None
+
+    @property
+    def mode(self) -> str:
+        s = self.controller or (self.sessions[-1] if self.sessions else None)
+        return s.mode if s is not None else "closed"
 
     def fds(self) -> list[int]:
-        return [self.client.fileno() if self.client is not None else self.listener.fileno()]
+        return [self.listener.fileno(), *(s.sock.fileno() for s in self.sessions)]
+
+    def wait(self, timeout_s: float) -> None:
+        # a cyclic BCM job or a throttled frame may be due before the amplifier's deadline
+        now = time.perf_counter()
+        due = min((j.due for s in self.sessions for j in s.tx_jobs.values()), default=now + 1)
+        due = min([due, *(j.last_sent + j.interval_s for s in self.sessions
+                          for j in s.rx_jobs.values() if j.held is not None)])
+        super().wait(min(timeout_s, max(due - now, 0.0)))
+
+    # -- connections -----------------------------------------------------------------
 
     def _accept(self) -> None:
-        try:
-            conn, _ = self.listener.accept()
-        except BlockingIOError:
-            return
-        conn.setsockopt(socket.IPPROTO_TCP, socket.TCP_NODELAY, 1)
-        conn.setblocking(False)
-        self.client = conn
-        self.mode = "hi"
-        self._buf = ""
-        self.sessions += 1
-        self._send("< hi >")
-
-    def _drop_client(self) -> None:
-        if self.client is not None:
-            with contextlib.suppress(OSError):
-                self.client.close()
-        self.client = None
-        self.mode = "closed"
-        self._buf = ""
-
-    def _send(self, text: str) -> None:
-        client = self.client
-        if client is None:
-            return
-        data = text.encode("ascii")
-        try:
-            n = client.send(data)  # non-blocking: one frame almost always goes in one call
-            if n < len(data):
-                client.setblocking(True)
-                client.sendall(data[n:])
-                client.setblocking(False)
-        except BlockingIOError:
-            client.setblocking(True)
+        while True:
             try:
-                client.sendall(data)
-            except OSError:
-                self._drop_client()
+                conn, _ = self.listener.accept()
+            except (BlockingIOError, InterruptedError):
                 return
-            client.setblocking(False)
+            except OSError:
+                return
+            conn.setsockopt(socket.IPPROTO_TCP, socket.TCP_NODELAY, 1)
+            conn.setblocking(False)
+            self.connections += 1
+            s = _Session(conn, self.connections)
+            self.sessions.append(s)
+            self._send(s, "< hi >")
+
+    def _drop(self, s: _Session) -> None:
+        with contextlib.suppress(OSError):
+            s.sock.close()
+        if s in self.sessions:
+            self.sessions.remove(s)
+        if self.controller is s:
+            self.controller = None  # the next client to send a frame controls
+        s.mode = "closed"
+
+    def _send(self, s: _Session, text: str) -> None:
+        """One reply or frame to one client. The controlling client is written to at once
+        (the amplifier's host); a listener's output queues when its socket is full and the
+        listener is dropped past LISTENER_BACKLOG_BYTES, so a stalled monitor never stalls
+        the amplifier."""
+        data = text.encode("ascii")
+        if s.out:
+            self._flush(s)
+            if s.out:
+                s.out += data
+                if len(s.out) > LISTENER_BACKLOG_BYTES:
+                    self._drop(s)
+                return
+        try:
+            n = s.sock.send(data)
+        except BlockingIOError:
+            n = 0
         except OSError:
-            self._drop_client()
+            self._drop(s)
+            return
+        if n == len(data):
+            return
+        if s is self.controller or s.mode == "hi":
+            try:
+                s.sock.setblocking(True)
+                s.sock.sendall(data[n:])
+                s.sock.setblocking(False)
+            except OSError:
+                self._drop(s)
+            return
+        s.out += data[n:]
+
+    def _flush(self, s: _Session) -> None:
+        try:
+            n = s.sock.send(s.out)
+        except BlockingIOError:
+            return
+        except OSError:
+            self._drop(s)
+            return
+        del s.out[:n]
+
+    # -- input -----------------------------------------------------------------------
 
     def read_frames(self, max_frames: int = 0) -> list[Frame]:
-        if self.client is None:
-            self._accept()
-            if self.client is None:
-                return []
-        try:
-            data = self.client.recv(65536)
-        except BlockingIOError:
-            return []
-        except OSError:
-            self._drop_client()
-            return []
-        if not data:
-            self._drop_client()
-            return []
-        self._buf += data.decode("ascii", errors="replace")
-        if self._quiet_until and self.mode == "raw":
-            self._end_quiet()  # the client has read rawmode's ok: it speaks again
-        out: list[Frame] = []
-        buf = self._buf
-        while True:
+        self._accept()
+        for s in list(self.sessions):
+            if s.out:
+                self._flush(s)
+            try:
+                data = s.sock.recv(65536)
+            except (BlockingIOError, InterruptedError):
+                continue
+            except OSError:
+                self._drop(s)
+                continue
+            if not data:
+                self._drop(s)
+                continue
+            s.buf += data.decode("ascii", errors="replace")
+            if s.quiet_until and s.mode == "raw":
+                self._end_quiet(s)  # the client has read rawmode's ok: it speaks again
+            self._parse(s)
+        self._run_timers()
+        out, self._out_frames = self._out_frames, []
+        return out
+
+    def _parse(self, s: _Session) -> None:
+        buf = s.buf
+        while s in self.sessions:
             start = buf.find("<")
             if start < 0:
                 buf = ""
@@ -131,87 +261,205 @@ class SocketcandServer(DevicePort):
             if end < 0:
                 buf = buf[start:] if len(buf) - start < 512 else ""
                 break
-            frame = self._command(buf[start + 1 : end].split())
-            if frame is not None:
-                out.append(frame)
+            self._command(s, buf[start + 1 : end].split())
             buf = buf[end + 1 :]
-        self._buf = buf
-        return out
+        s.buf = buf
 
-    def _command(self, words: list[str]) -> Frame | None:
+    def _command(self, s: _Session, words: list[str]) -> None:
         if not words:
-            return None
-        verb = words[0]
-        if self.mode == "hi":
-            if verb == "open" and len(words) == 2:
-                if words[1] == self.channel:
-                    self.mode = "bcm"
-                    self._send("< ok >")
+            return
+        verb, args = words[0], words[1:]
+        if s.mode == "hi":
+            if verb == "open" and len(args) == 1:
+                if args[0] == self.channel:
+                    s.mode = "bcm"
+                    self._send(s, "< ok >")
                 else:
-                    self._send("< error unknown bus >")
+                    # the document: "an error is returned and the connection is terminated"
+                    self._send(s, "< error could not open bus >")
+                    self._drop(s)
             else:
-                self._send("< error expected open >")
-            return None
-        if verb == "rawmode":
-            self.mode = "raw"
-            self._send("< ok >")
-            # python-can's client compares its next recv with '< ok >' literally: a frame
-            # sent right behind it would land in the same read. Frames wait until the client
-            # speaks again, or 5 ms
-            self._held = []
-            self._quiet_until = time.perf_counter() + RAWMODE_QUIET_S
-            return None
-        if verb == "bcmmode":
-            self.mode = "bcm"
-            self._send("< ok >")
-            return None
-        if verb == "echo":
-            self._send("< echo >")
-            return None
-        if verb == "send" and self.mode == "raw" and len(words) >= 3:
+                self.refused += 1
+                self._send(s, UNKNOWN)
+            return
+        if verb in ("rawmode", "bcmmode") and not args:
+            target = "raw" if verb == "rawmode" else "bcm"
+            if s.mode == target:  # the daemon: no state change, so an unknown command
+                self.refused += 1
+                self._send(s, UNKNOWN)
+                return
+            s.mode = target
+            s.tx_jobs.clear()  # the daemon closes the BCM socket: its jobs go with it
+            s.rx_jobs.clear()
+            self._send(s, "< ok >")
+            if target == "raw":
+                # python-can's client compares its next recv with '< ok >' literally: a
+                # frame sent right behind it would land in the same read. Frames wait
+                # until the client speaks again, or 5 ms
+                s.held = []
+                s.quiet_until = time.perf_counter() + RAWMODE_QUIET_S
+            return
+        if verb == "echo" and not args:
+            self._send(s, "< echo >")
+            return
+        if verb == "send":
+            parsed = _parse_frame(args)
+            if parsed is None:
+                self.refused += 1
+                return
+            self._from_client(s, *parsed)
+            return
+        if s.mode == "bcm" and self._bcm_command(s, verb, args):
+            return
+        self.refused += 1
+        self._send(s, UNKNOWN)
+
+    def _bcm_command(self, s: _Session, verb: str, args: list[str]) -> bool:
+        """The BCM-only commands; False if ``verb`` is none of them."""
+        if verb == "sendrtr":
+            return True  # an RTR frame: not the protocol's, no node answers it
+        if verb in ("add", "filter", "subscribe"):
             try:
-                arb = int(words[1], 16)
-                n = int(words[2], 16)
-                data = bytes(int(b, 16) for b in words[3 : 3 + n])
+                interval_s = int(args[0]) + int(args[1]) * 1e-6
+            except (ValueError, IndexError):
+                self.refused += 1
+                return True
+            rest = args[2:]
+            if verb == "subscribe":
+                if len(rest) != 1:
+                    self.refused += 1
+                    return True
+                try:
+                    ident = (_hex(rest[0]), len(rest[0]) == 8)
+                except ValueError:
+                    self.refused += 1
+                    return True
+                s.rx_jobs[ident] = _RxJob(interval_s, None)
+                return True
+            parsed = _parse_frame(rest)
+            if parsed is None:
+                self.refused += 1
+                return True
+            ident, data = parsed
+            if verb == "filter":
+                s.rx_jobs[ident] = _RxJob(interval_s, data)
+            else:
+                due = time.perf_counter() + interval_s if interval_s > 0 else float("inf")
+                s.tx_jobs[ident] = _TxJob(ident, data, interval_s, due)
+            return True
+        if verb == "update":
+            parsed = _parse_frame(args)
+            if parsed is None:
+                self.refused += 1
+                return True
+            ident, data = parsed
+            job = s.tx_jobs.get(ident)
+            if job is None:  # TX_SETUP without SETTIMER: a job with no timer
+                s.tx_jobs[ident] = _TxJob(ident, data, 0.0, float("inf"))
+            else:
+                job.data = data  # the timers are not touched
+            return True
+        if verb in ("delete", "unsubscribe"):
+            if len(args) != 1:
+                self.refused += 1
+                return True
+            try:
+                ident = (_hex(args[0]), len(args[0]) == 8)
             except ValueError:
                 self.refused += 1
-                return None
-            if len(data) != n:
-                self.refused += 1
-                return None
-            # socketcand writes a 29-bit id with 8 hex digits, an 11-bit one with 3
-            t = self.ids.lookup(arb, data, extended=len(words[1]) > 3)
-            return (t, data) if t is not None else None
-        self.refused += 1
-        self._send("< error unknown command >")
-        return None
+                return True
+            (s.tx_jobs if verb == "delete" else s.rx_jobs).pop(ident, None)
+            return True
+        return False
+
+    def _run_timers(self) -> None:
+        now = time.perf_counter()
+        for s in list(self.sessions):
+            for job in list(s.tx_jobs.values()):
+                if job.due <= now:
+                    # a late pass sends one frame, not the missed ones (the timer re-arms)
+                    job.due = max(job.due + job.interval_s, now)
+                    self._from_client(s, job.ident, job.data)
+            for ident, rx in s.rx_jobs.items():
+                if rx.held is not None and now >= rx.last_sent + rx.interval_s:
+                    ts, data = rx.held
+                    rx.held = None
+                    rx.last_sent = now
+                    self._send_bcm(s, ident, data, ts)
+
+    def _from_client(self, s: _Session, ident: Ident, data: bytes) -> None:
+        """A frame a client put on the bus: to the amplifier and to the other clients if
+        ``s`` controls (the first client to send does), dropped if it listens only."""
+        if self.controller is None:
+            self.controller = s
+        if s is not self.controller:
+            self.listen_only_drops += 1
+            return
+        t = self.ids.lookup(ident[0], data, extended=ident[1])
+        if t is not None:
+            self._out_frames.append((t, data))
+        self._broadcast(ident, data, skip=s)
+
+    # -- output ----------------------------------------------------------------------
+
+    def _broadcast(self, ident: Ident, data: bytes, skip: _Session | None = None) -> None:
+        ts = time.time()  # socketcand stamps frames with the kernel's epoch time
+        for s in list(self.sessions):
+            if s is not skip:
+                self._deliver(s, ident, data, ts)
+
+    def _deliver(self, s: _Session, ident: Ident, data: bytes, ts: float) -> None:
+        if s.mode == "raw":
+            # the daemon's raw mode writes the bytes unspaced (python-can parses exactly
+            # that); the document's example spaces them as in BCM mode
+            text = f"< frame {_ident_text(ident)} {ts:.6f} {data.hex().upper()} >"
+            if s.quiet_until:
+                if time.perf_counter() < s.quiet_until:
+                    s.held.append(text)  # sent once the client has spoken
+                    self.held_back += 1
+                    return
+                self._end_quiet(s)
+            self._send(s, text)
+        elif s.mode == "bcm":
+            rx = s.rx_jobs.get(ident)
+            if rx is None:
+                return
+            if rx.mask is not None:
+                masked = bytes(a & b for a, b in zip(data, rx.mask.ljust(8, b"\0"), strict=False))
+                if masked == rx.last_masked:
+                    return  # content unchanged under the mask: the BCM stays quiet
+                rx.last_masked = masked
+            now = time.perf_counter()
+            if rx.interval_s > 0 and now < rx.last_sent + rx.interval_s:
+                rx.held = (ts, data)  # throttled: the latest one goes out when due
+                return
+            rx.last_sent = now
+            self._send_bcm(s, ident, data, ts)
+
+    def _send_bcm(self, s: _Session, ident: Ident, data: bytes, ts: float) -> None:
+        body = "".join(f" {b:02X}" for b in data)
+        self._send(s, f"< frame {_ident_text(ident)} {ts:.6f}{body} >")
+
+    def _end_quiet(self, s: _Session) -> None:
+        s.quiet_until = 0.0
+        held, s.held = s.held, []
+        for text in held:
+            self._send(s, text)
 
     def write_frame(self, msg_type: MessageType, payload: bytes) -> None:
-        if self.mode != "raw":
-            return
-        if self._quiet_until:
-            if time.perf_counter() < self._quiet_until:
-                self._held.append((msg_type, payload))  # sent once the client has spoken
-                self.held_back += 1
-                return
-            self._end_quiet()
         arb = self.ids.tx[msg_type]
-        ts = time.time()  # socketcand stamps frames with the kernel's epoch time
-        ident = f"{arb:08X}" if arb > 0x7FF else f"{arb:03X}"
-        self._send(f"< frame {ident} {ts:.6f} {payload.hex().upper()} >")
-
-    def _end_quiet(self) -> None:
-        self._quiet_until = 0.0
-        held, self._held = self._held, []
-        for t, p in held:
-            self.write_frame(t, p)
+        self._broadcast((arb, arb > 0x7FF), payload)
 
     def write_corrupt(self, msg_type: MessageType, payload: bytes) -> None:
-        # socketcand forwards a CAN error frame as "< error ID TS >"
-        if self.mode == "raw":
-            self._send(f"< error 20000000 {time.time():.6f} >")
+        # a frame damaged on the wire reaches socketcand as a CAN error frame (protocol
+        # error class), forwarded in raw mode as "< error CLASS TS >"
+        ts = time.time()
+        for s in list(self.sessions):
+            if s.mode == "raw" and not s.quiet_until:
+                self._send(s, f"< error {CAN_ERR_PROT:03X} {ts:.6f} >")
 
     def close(self) -> None:
-        self._drop_client()
+        for s in list(self.sessions):
+            self._drop(s)
         with contextlib.suppress(OSError):
             self.listener.close()
