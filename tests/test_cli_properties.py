@@ -43,6 +43,7 @@ def _prefixes(out: Path, demo: Path) -> dict[tuple[str, ...], list[str]]:
         ("reproduce",): ["reproduce", "--out", str(out.parent / "repro")],
         ("sim-amp",): ["sim-amp", "--serve", "slcan"],
         ("bus-budget",): ["bus-budget", "--link", "can"],
+        ("buslog", "replay"): ["buslog", "replay", str(demo)],
         ("info",): ["info", "--link", "can0"],
         ("monitor",): ["monitor"],
         ("fault-reset",): ["fault-reset", "--link", "can0"],

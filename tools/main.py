@@ -36,6 +36,7 @@ SUBCOMMANDS: dict[str, str] = {
     "reproduce": "tools.reproduce",
     "sim-amp": "tools.sim_amp",
     "bus-budget": "tools.bus_budget",
+    "buslog": "tools.buslog",
     "protocol": "tools.protocol",
     "config": "tools.config_cmd",
 }
