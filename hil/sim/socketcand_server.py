@@ -46,6 +46,7 @@ from firmware_protocol.enums import MessageType
 from hil.sim.ports import CanIdMap, DevicePort, Frame
 
 RAWMODE_QUIET_S = 0.005
+ACCEPT_EVERY_S = 0.002
 # a listening client that stops reading is dropped once this much output waits for it
 LISTENER_BACKLOG_BYTES = 1 << 20
 # socketcand's error class for a damaged frame: CAN_ERR_PROT (linux/can/error.h)
@@ -94,9 +95,9 @@ def _parse_frame(words: list[str]) -> tuple[Ident, bytes] | None:
     if len(words) < 2:
         return None
     try:
-        arb, n = _hex(words[0]), int(words[1])
-        data = bytes(_hex(b) & 0xFF for b in words[2:])
-    except ValueError:
+        arb, n = int(words[0], 16), int(words[1])
+        data = bytes([int(b, 16) for b in words[2:]])
+    except ValueError:  # not hex, or a byte above FF
         return None
     if not 0 <= n <= 8 or len(data) != n:
         return None
@@ -134,6 +135,8 @@ class SocketcandServer(DevicePort):
         self.listen_only_drops = 0
         self.held_back = 0        # frames held in the moment after rawmode's ok
         self._out_frames: list[Frame] = []
+        self._next_accept_s = 0.0
+        self._jobs = False  # some client has BCM jobs (else the timers are not looked at)
 
     # compatibility with single-client callers: the controlling (else the newest) client
     @property
@@ -151,6 +154,9 @@ class SocketcandServer(DevicePort):
 
     def wait(self, timeout_s: float) -> None:
         # a cyclic BCM job or a throttled frame may be due before the amplifier's deadline
+        if not self._jobs:
+            super().wait(timeout_s)
+            return
         now = time.perf_counter()
         due = min((j.due for s in self.sessions for j in s.tx_jobs.values()), default=now + 1)
         due = min([due, *(j.last_sent + j.interval_s for s in self.sessions
@@ -228,7 +234,12 @@ class SocketcandServer(DevicePort):
     # -- input -----------------------------------------------------------------------
 
     def read_frames(self, max_frames: int = 0) -> list[Frame]:
-        self._accept()
+        now = time.perf_counter()
+        if now >= self._next_accept_s or not self.sessions:
+            # a new client waits at most ACCEPT_EVERY_S; the hot path (thousands of calls a
+            # second) does not pay a failed accept() each time
+            self._next_accept_s = now + ACCEPT_EVERY_S
+            self._accept()
         for s in list(self.sessions):
             if s.out:
                 self._flush(s)
@@ -310,6 +321,7 @@ class SocketcandServer(DevicePort):
             self._from_client(s, *parsed)
             return
         if s.mode == "bcm" and self._bcm_command(s, verb, args):
+            self._jobs = self._jobs or bool(s.tx_jobs or s.rx_jobs)
             return
         self.refused += 1
         self._send(s, UNKNOWN)
@@ -373,6 +385,9 @@ class SocketcandServer(DevicePort):
         return False
 
     def _run_timers(self) -> None:
+        if not self._jobs:
+            return  # the hot path (raw mode, no BCM jobs): nothing to look at
+        self._jobs = any(s.tx_jobs or s.rx_jobs for s in self.sessions)
         now = time.perf_counter()
         for s in list(self.sessions):
             for job in list(s.tx_jobs.values()):
@@ -398,7 +413,8 @@ class SocketcandServer(DevicePort):
         t = self.ids.lookup(ident[0], data, extended=ident[1])
         if t is not None:
             self._out_frames.append((t, data))
-        self._broadcast(ident, data, skip=s)
+        if len(self.sessions) > 1:
+            self._broadcast(ident, data, skip=s)
 
     # -- output ----------------------------------------------------------------------
 
