@@ -197,6 +197,12 @@ def test_a_real_looking_bus_is_refused_without_tx_ids(recorded, capsys):
         line = _one_line_error(capsys, hil("buslog", "replay", recorded, *pump.args()),
                                "no simulated amplifier answers", "--tx-ids")
         assert "socketcand" in line
+        # the replay's connection is closed: once the server has seen it go, it has read
+        # everything that connection sent
+        deadline = time.monotonic() + 5
+        while pump.server.sessions and time.monotonic() < deadline:
+            time.sleep(0.01)
+        assert pump.server.sessions == []
         # nothing but the read-only probe (identity requests) and the DISABLE any program
         # leaving an amplifier sends reached the bus
         assert {t for t, _ in pump.frames} == {MessageType.IDENTITY_REQUEST,
@@ -224,6 +230,8 @@ def test_replay_onto_a_simulated_amplifier_over_socketcand_with_a_monitor(record
     a second socketcand client, listening, sees the replayed commands and the amplifier's
     answers; the replay ends with a DISABLE."""
     log = _sent_frames(recorded)
+    last_in_log = max(i for i, m in enumerate(log) if m.arbitration_id == CMD)
+    in_log_after = [bytes(m.data) for m in log[last_in_log:] if m.arbitration_id == STATE]
     with SimAmpProcess("socketcand", rate_hz=1000.0, watchdog_ms=500) as amp:
         port = amp.endpoint.rsplit(":", 1)[1]
         seen: queue.Queue = queue.Queue()
@@ -241,7 +249,15 @@ def test_replay_onto_a_simulated_amplifier_over_socketcand_with_a_monitor(record
         try:
             assert hil("buslog", "replay", recorded, "--link", "socketcand", "--can-option",
                        f"port={port}") == 0
-            time.sleep(0.3)
+            # the monitor has everything once the log's closing frames and the replay's
+            # DISABLEs (1 for the log's STATE_CONTROL, 2 from the probe's driver) are in
+            deadline = time.monotonic() + 10
+            while time.monotonic() < deadline:
+                got = list(seen.queue)
+                ids = [m.arbitration_id for m in got]
+                if CMD in ids and ids[len(ids) - ids[::-1].index(CMD):].count(STATE) >= len(in_log_after) + 3:
+                    break
+                time.sleep(0.01)
         finally:
             stop.set()
             t.join(5)
@@ -259,8 +275,5 @@ def test_replay_onto_a_simulated_amplifier_over_socketcand_with_a_monitor(record
     # after the last replayed command: the replay's own DISABLE (the log's DISABLE too)
     last_cmd = max(i for i, m in enumerate(frames) if m.arbitration_id == CMD)
     after = [bytes(m.data) for m in frames[last_cmd:] if m.arbitration_id == STATE]
-    in_log_after = [bytes(m.data) for m in log[max(i for i, m in enumerate(log)
-                                                   if m.arbitration_id == CMD):]
-                    if m.arbitration_id == STATE]
-    assert after[: len(in_log_after)] == in_log_after and len(after) > len(in_log_after)
-    assert set(after[len(in_log_after):]) == {b"\x00"}
+    assert after[: len(in_log_after)] == in_log_after
+    assert after[len(in_log_after):] == [b"\x00"] * 3
