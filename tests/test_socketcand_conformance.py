@@ -359,3 +359,24 @@ def test_a_listener_that_stops_reading_is_dropped_not_waited_for():
         stalled.close()
     finally:
         server.close()
+
+
+def test_frames_held_after_rawmode_ok_go_out_when_the_quiet_moment_ends():
+    """python-can's client reads '< ok >' alone: a frame in the 5 ms after it waits, and
+    is sent once that moment ends even if nothing else is sent and the client is silent."""
+    server = SocketcandServer(node_id=1, port=0, channel="can0")
+    frames: list = []
+    try:
+        with _bcm_client(server, frames) as s:
+            s.sendall(b"< rawmode >")
+            deadline = time.monotonic() + 3
+            while server.mode != "raw":
+                server.read_frames()
+                assert time.monotonic() < deadline
+            server.write_frame(MessageType.TELEMETRY, bytes(8))   # inside the quiet moment
+            assert server.held_back == 1
+            got = _poll(server, s, frames, lambda g: g.count(b">") == 2, "held frame")
+            assert got.startswith(b"< ok >< frame %03X " % TEL)
+            assert got.endswith(b" 0000000000000000 >")
+    finally:
+        server.close()

@@ -243,6 +243,8 @@ class SocketcandServer(DevicePort):
         for s in list(self.sessions):
             if s.out:
                 self._flush(s)
+            if s.quiet_until and now >= s.quiet_until:
+                self._end_quiet(s)  # held frames go out when the quiet moment ends
             try:
                 data = s.sock.recv(65536)
             except (BlockingIOError, InterruptedError):
