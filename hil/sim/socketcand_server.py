@@ -12,12 +12,10 @@ state_bcm.c, state_raw.c)::
     raw:  < frame 181 1765000000.000250 0011223344556677 >   (epoch seconds.microseconds)
     BCM:  < frame 181 1765000000.000250 00 11 22 33 44 55 66 77 >  (subscribed ids only)
 
-BCM mode keeps per client: cyclic send jobs (``add`` / ``update`` / ``delete``, the
-broadcast manager's TX_SETUP / TX_DELETE: the first frame one interval after ``add``,
-none with a zero interval) and receive jobs (``subscribe`` every frame of an id,
-``filter`` only when the masked content changes, both throttled to one frame per
-interval, the latest held back; ``unsubscribe`` deletes either). ``echo`` answers
-``< echo >`` in both modes. A command that is wrong in its mode, or a switch to the
+BCM mode keeps per client the broadcast manager's jobs (:mod:`hil.sim.socketcand_bcm`):
+cyclic sends (``add`` / ``update`` / ``delete``) and receive subscriptions
+(``subscribe`` / ``filter`` / ``unsubscribe``); only subscribed ids reach a BCM client.
+``echo`` answers ``< echo >`` in both modes. A command that is wrong in its mode, or a switch to the
 mode already in force, gets ``< error unknown command >``; a malformed one is dropped
 without a reply (the daemon only logs it). ``controlmode``, ``isotpmode``,
 ``muxfilter`` and bit-timing commands are not served (``< error unknown command >``).
@@ -44,6 +42,7 @@ from dataclasses import dataclass, field
 
 from firmware_protocol.enums import MessageType
 from hil.sim.ports import CanIdMap, DevicePort, Frame
+from hil.sim.socketcand_bcm import NEVER, BcmJobs, Ident, ident_text, parse_frame
 
 RAWMODE_QUIET_S = 0.005
 ACCEPT_EVERY_S = 0.002
@@ -52,24 +51,6 @@ LISTENER_BACKLOG_BYTES = 1 << 20
 # socketcand's error class for a damaged frame: CAN_ERR_PROT (linux/can/error.h)
 CAN_ERR_PROT = 0x008
 UNKNOWN = "< error unknown command >"
-Ident = tuple[int, bool]  # (arbitration id, 29-bit)
-
-
-@dataclass
-class _TxJob:
-    ident: Ident
-    data: bytes
-    interval_s: float
-    due: float  # perf_counter time of the next frame (inf: no timer)
-
-
-@dataclass
-class _RxJob:
-    interval_s: float
-    mask: bytes | None  # None: subscribe (every frame); bytes: filter on masked content
-    last_sent: float = -1e300
-    last_masked: bytes | None = None
-    held: tuple[float, bytes] | None = None  # throttled: the latest frame, sent when due
 
 
 @dataclass
@@ -81,32 +62,7 @@ class _Session:
     out: bytearray = field(default_factory=bytearray)
     quiet_until: float = 0.0
     held: list[str] = field(default_factory=list)
-    tx_jobs: dict[Ident, _TxJob] = field(default_factory=dict)
-    rx_jobs: dict[Ident, _RxJob] = field(default_factory=dict)
-
-
-def _hex(word: str) -> int:
-    return int(word, 16)
-
-
-def _parse_frame(words: list[str]) -> tuple[Ident, bytes] | None:
-    """``ID DLC [byte]*`` as socketcand's sscanf reads it: an id of exactly 8 hex digits is
-    29-bit; DLC 0..8 followed by exactly DLC bytes; otherwise None (dropped)."""
-    if len(words) < 2:
-        return None
-    try:
-        arb, n = int(words[0], 16), int(words[1])
-        data = bytes([int(b, 16) for b in words[2:]])
-    except ValueError:  # not hex, or a byte above FF
-        return None
-    if not 0 <= n <= 8 or len(data) != n:
-        return None
-    return (arb, len(words[0]) == 8), data
-
-
-def _ident_text(ident: Ident) -> str:
-    arb, ext = ident
-    return f"{arb & 0x1FFFFFFF:08X}" if ext else f"{arb & 0x7FF:03X}"
+    jobs: BcmJobs = field(default_factory=BcmJobs)
 
 
 class SocketcandServer(DevicePort):
@@ -158,9 +114,7 @@ class SocketcandServer(DevicePort):
             super().wait(timeout_s)
             return
         now = time.perf_counter()
-        due = min((j.due for s in self.sessions for j in s.tx_jobs.values()), default=now + 1)
-        due = min([due, *(j.last_sent + j.interval_s for s in self.sessions
-                          for j in s.rx_jobs.values() if j.held is not None)])
+        due = min((sess.jobs.next_due() for sess in self.sessions), default=NEVER)
         super().wait(min(timeout_s, max(due - now, 0.0)))
 
     # -- connections -----------------------------------------------------------------
@@ -302,8 +256,7 @@ class SocketcandServer(DevicePort):
                 self._send(s, UNKNOWN)
                 return
             s.mode = target
-            s.tx_jobs.clear()  # the daemon closes the BCM socket: its jobs go with it
-            s.rx_jobs.clear()
+            s.jobs.clear()  # the daemon closes the BCM socket: its jobs go with it
             self._send(s, "< ok >")
             if target == "raw":
                 # python-can's client compares its next recv with '< ok >' literally: a
@@ -316,93 +269,31 @@ class SocketcandServer(DevicePort):
             self._send(s, "< echo >")
             return
         if verb == "send":
-            parsed = _parse_frame(args)
+            parsed = parse_frame(args)
             if parsed is None:
                 self.refused += 1
                 return
             self._from_client(s, *parsed)
             return
-        if s.mode == "bcm" and self._bcm_command(s, verb, args):
-            self._jobs = self._jobs or bool(s.tx_jobs or s.rx_jobs)
-            return
+        if s.mode == "bcm":
+            done = s.jobs.command(verb, args, time.perf_counter())
+            if done is not None:
+                self.refused += not done
+                self._jobs = self._jobs or bool(s.jobs)
+                return
         self.refused += 1
         self._send(s, UNKNOWN)
-
-    def _bcm_command(self, s: _Session, verb: str, args: list[str]) -> bool:
-        """The BCM-only commands; False if ``verb`` is none of them."""
-        if verb == "sendrtr":
-            return True  # an RTR frame: not the protocol's, no node answers it
-        if verb in ("add", "filter", "subscribe"):
-            try:
-                interval_s = int(args[0]) + int(args[1]) * 1e-6
-            except (ValueError, IndexError):
-                self.refused += 1
-                return True
-            rest = args[2:]
-            if verb == "subscribe":
-                if len(rest) != 1:
-                    self.refused += 1
-                    return True
-                try:
-                    ident = (_hex(rest[0]), len(rest[0]) == 8)
-                except ValueError:
-                    self.refused += 1
-                    return True
-                s.rx_jobs[ident] = _RxJob(interval_s, None)
-                return True
-            parsed = _parse_frame(rest)
-            if parsed is None:
-                self.refused += 1
-                return True
-            ident, data = parsed
-            if verb == "filter":
-                s.rx_jobs[ident] = _RxJob(interval_s, data)
-            else:
-                due = time.perf_counter() + interval_s if interval_s > 0 else float("inf")
-                s.tx_jobs[ident] = _TxJob(ident, data, interval_s, due)
-            return True
-        if verb == "update":
-            parsed = _parse_frame(args)
-            if parsed is None:
-                self.refused += 1
-                return True
-            ident, data = parsed
-            job = s.tx_jobs.get(ident)
-            if job is None:  # TX_SETUP without SETTIMER: a job with no timer
-                s.tx_jobs[ident] = _TxJob(ident, data, 0.0, float("inf"))
-            else:
-                job.data = data  # the timers are not touched
-            return True
-        if verb in ("delete", "unsubscribe"):
-            if len(args) != 1:
-                self.refused += 1
-                return True
-            try:
-                ident = (_hex(args[0]), len(args[0]) == 8)
-            except ValueError:
-                self.refused += 1
-                return True
-            (s.tx_jobs if verb == "delete" else s.rx_jobs).pop(ident, None)
-            return True
-        return False
 
     def _run_timers(self) -> None:
         if not self._jobs:
             return  # the hot path (raw mode, no BCM jobs): nothing to look at
-        self._jobs = any(s.tx_jobs or s.rx_jobs for s in self.sessions)
+        self._jobs = any(s.jobs for s in self.sessions)
         now = time.perf_counter()
         for s in list(self.sessions):
-            for job in list(s.tx_jobs.values()):
-                if job.due <= now:
-                    # a late pass sends one frame, not the missed ones (the timer re-arms)
-                    job.due = max(job.due + job.interval_s, now)
-                    self._from_client(s, job.ident, job.data)
-            for ident, rx in s.rx_jobs.items():
-                if rx.held is not None and now >= rx.last_sent + rx.interval_s:
-                    ts, data = rx.held
-                    rx.held = None
-                    rx.last_sent = now
-                    self._send_bcm(s, ident, data, ts)
+            for job in s.jobs.due_tx(now):
+                self._from_client(s, job.ident, job.data)
+            for ident, ts, data in s.jobs.released(now):
+                self._send_bcm(s, ident, data, ts)
 
     def _from_client(self, s: _Session, ident: Ident, data: bytes) -> None:
         """A frame a client put on the bus: to the amplifier and to the other clients if
@@ -430,7 +321,7 @@ class SocketcandServer(DevicePort):
         if s.mode == "raw":
             # the daemon's raw mode writes the bytes unspaced (python-can parses exactly
             # that); the document's example spaces them as in BCM mode
-            text = f"< frame {_ident_text(ident)} {ts:.6f} {data.hex().upper()} >"
+            text = f"< frame {ident_text(ident)} {ts:.6f} {data.hex().upper()} >"
             if s.quiet_until:
                 if time.perf_counter() < s.quiet_until:
                     s.held.append(text)  # sent once the client has spoken
@@ -438,25 +329,13 @@ class SocketcandServer(DevicePort):
                     return
                 self._end_quiet(s)
             self._send(s, text)
-        elif s.mode == "bcm":
-            rx = s.rx_jobs.get(ident)
-            if rx is None:
-                return
-            if rx.mask is not None:
-                masked = bytes(a & b for a, b in zip(data, rx.mask.ljust(8, b"\0"), strict=False))
-                if masked == rx.last_masked:
-                    return  # content unchanged under the mask: the BCM stays quiet
-                rx.last_masked = masked
-            now = time.perf_counter()
-            if rx.interval_s > 0 and now < rx.last_sent + rx.interval_s:
-                rx.held = (ts, data)  # throttled: the latest one goes out when due
-                return
-            rx.last_sent = now
-            self._send_bcm(s, ident, data, ts)
+        elif s.mode == "bcm" and s.jobs.rx:
+            if s.jobs.received(ident, data, ts, time.perf_counter()) is not None:
+                self._send_bcm(s, ident, data, ts)
 
     def _send_bcm(self, s: _Session, ident: Ident, data: bytes, ts: float) -> None:
         body = "".join(f" {b:02X}" for b in data)
-        self._send(s, f"< frame {_ident_text(ident)} {ts:.6f}{body} >")
+        self._send(s, f"< frame {ident_text(ident)} {ts:.6f}{body} >")
 
     def _end_quiet(self, s: _Session) -> None:
         s.quiet_until = 0.0
