@@ -5,6 +5,7 @@ controlling client) runs to completion."""
 from __future__ import annotations
 
 import json
+import signal
 import subprocess
 import sys
 import time
@@ -39,7 +40,9 @@ def test_monitor_listens_beside_a_capture_over_socketcand(tmp_path, capsys):
         mon = subprocess.Popen([sys.executable, "-m", "tools.main", "monitor", "--link",
                                 str(link), "--json", "--duration-s", "60"],
                                stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
-                               cwd=ROOT)
+                               cwd=ROOT,
+                               # a background job inherits SIGINT ignored: restore it
+                               preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL))
         try:
             # the monitor is connected before the capture starts: an established TCP
             # connection to the daemon's port is the monitor's (nothing else is there yet)
@@ -54,7 +57,7 @@ def test_monitor_listens_beside_a_capture_over_socketcand(tmp_path, capsys):
                          "-o", str(tmp_path / "a.mcap")]) == 0
             assert "stop: completed" in capsys.readouterr().out
         finally:
-            mon.send_signal(2)   # SIGINT: the monitor prints what it saw and exits
+            mon.send_signal(signal.SIGINT)  # the monitor prints what it saw and exits
             out, err = mon.communicate(timeout=30)
     seen = json.loads(out)
     rows = {r["message"]: r["count"] for r in seen["rows"]}
