@@ -162,57 +162,50 @@ def _probe_simulated(transport, link):
 
 
 def replay_log(path: str | os.PathLike, link, *, tx_ids: frozenset[int] | None = None,
-               rate_hz: float | None = None,
-               bus: can.BusABC | None = None) -> ReplayResult:
-    """Replay the log at ``path`` onto the CAN link ``link`` (a LinkConfig) or onto
-    ``bus`` (an open python-can bus, e.g. a virtual one in tests)."""
+               rate_hz: float | None = None) -> ReplayResult:
+    """Replay the log at ``path`` onto the CAN link ``link`` (a LinkConfig). In code with
+    a bus of one's own: ``play(select_frames(read_log(path), ids), bus.send)``."""
     frames = read_log(path)
     chosen = select_frames(frames, tx_ids)
     if not chosen:
         ids = ", ".join(f"0x{i:03X}" for i in sorted(tx_ids or ()))
         raise UsageError(f"{path}: no frame of the log has an id of --tx-ids ({ids})")
-    transport = drv = None
-    if bus is not None:
-        target, why = str(getattr(bus, "channel_info", "bus")), "a bus given in-process"
-        send = bus.send
-    else:
-        if link.kind != "can":
-            raise UsageError("a bus log holds CAN frames: replay it onto a CAN link "
-                             "(--interface virtual, a vcan channel, or a simulated CAN link)")
-        c = link.can
-        from hil.drivers.transports import open_transport
+    if link.kind != "can":
+        raise UsageError("a bus log holds CAN frames: replay it onto a CAN link "
+                         "(--interface virtual, a vcan channel, or a simulated CAN link)")
+    c = link.can
+    from hil.drivers.transports import open_transport
 
-        transport = open_transport(link)
-        target = transport.description
-        if tx_ids is not None:
-            why = "only the ids of --tx-ids"
-        elif is_virtual(c.interface, c.channel):
-            why = "a virtual bus"
-        else:
-            simulated, drv = _probe_simulated(transport, link)
-            if not simulated:
-                drv.close()
-                raise UsageError(
-                    f"{target} is not a virtual bus and no simulated amplifier answers on it: "
-                    f"the log holds the run's ENABLE and commands; name what to send with "
-                    f"--tx-ids (e.g. --tx-ids IDENTITY_REQUEST), or replay onto --interface "
-                    f"virtual")
-            why = "a simulated amplifier answers on it"
-        send = transport.bus.send
-    nodes = _state_control_nodes(chosen) if transport is not None else ()
+    transport = open_transport(link)
+    target = transport.description
+    drv = None
+    if tx_ids is not None:
+        why = "only the ids of --tx-ids"
+    elif is_virtual(c.interface, c.channel):
+        why = "a virtual bus"
+    else:
+        simulated, drv = _probe_simulated(transport, link)
+        if not simulated:
+            drv.close()
+            raise UsageError(
+                f"{target} is not a virtual bus and no simulated amplifier answers on it: "
+                f"the log holds the run's ENABLE and commands; name what to send with "
+                f"--tx-ids (e.g. --tx-ids IDENTITY_REQUEST), or replay onto --interface "
+                f"virtual")
+        why = "a simulated amplifier answers on it"
+    nodes = _state_control_nodes(chosen)
     t0 = time.perf_counter()
     n = 0
     try:
-        n = play(chosen, send, rate_hz=rate_hz)
+        n = play(chosen, transport.bus.send, rate_hz=rate_hz)
     finally:
-        if transport is not None:
-            for node in nodes:  # whatever the log enabled is disabled again
-                with contextlib.suppress(Exception):
-                    transport.bus.send(can.Message(
-                        arbitration_id=can_id(MessageType.STATE_CONTROL, node),
-                        is_extended_id=False, data=_DISABLE))
-            if drv is not None:
-                drv.close()  # DISABLE to the link's node too, then the transport
-            else:
-                transport.close()
+        for node in nodes:  # whatever the log enabled is disabled again
+            with contextlib.suppress(Exception):
+                transport.bus.send(can.Message(
+                    arbitration_id=can_id(MessageType.STATE_CONTROL, node),
+                    is_extended_id=False, data=_DISABLE))
+        if drv is not None:
+            drv.close()  # DISABLE to the link's node too, then the transport
+        else:
+            transport.close()
     return ReplayResult(n, len(frames), target, why, time.perf_counter() - t0, nodes)
