@@ -7,8 +7,8 @@ a field is a regeneration, not a hand edit.
 
 What is generated, per message: a struct of raw integers (scaled fields carry ``_raw``
 and their scale in a comment: no floating point anywhere), ``hgp_decode_<msg>()`` (length,
-strict enums, reserved bits, in wire order, the same checks and reasons as the Python
-decoders) and ``hgp_encode_<msg>()`` (raw ranges checked, counters wrapped, reserved bits
+strict enums, reserved bits, documented ranges, in wire order, the same checks and
+reasons as the Python decoders) and ``hgp_encode_<msg>()`` (raw ranges checked, counters wrapped, reserved bits
 zero); then generic ``hgp_decode_raw()`` / ``hgp_encode_raw()`` over an ``int64_t`` array in
 ``hgp_field_names`` order (the golden-vector test and the fuzzer use them), the message
 table (size, direction, broadcast), the parameter table and every enumeration.
@@ -222,7 +222,10 @@ def _decoder(m: _Msg) -> list[str]:
         return L
     for f, off, nb, pos in m.items:
         if f is None:
+            L.append("    /* stored before the range check: on HGP_ERR_RANGE the device still "
+                     "knows the parameter and answers OUT_OF_RANGE */")
             L.append(f"    out->value = (int32_t){_load(off, 4, True)};")
+            L += _param_range_check("out", "out->value", "HGP_ERR_RANGE")
             continue
         if nb == f.bits // 8 and pos == 0 and not isinstance(f.subcon, c.BitsInteger):
             expr = _load(off, nb, f.signed)
@@ -241,19 +244,22 @@ def _decoder(m: _Msg) -> list[str]:
         if f.kind == "enum" and f.strict:
             cond = " && ".join(f"{var} != {v}" for v in sorted(f.valid))
             L.append(f"      if ({cond}) return HGP_ERR_RANGE;")
+        elif f.kind in ("int", "scaled") and f.narrowed:
+            L.append(f"      if ({var} < {_lit(f.raw_min)} || {var} > {_lit(f.raw_max)}) "
+                     "return HGP_ERR_RANGE;")
         L.append(f"      out->{_member(f)} = ({_ctype(f.bits, f.signed)}){var}; }}")
     L += ["    return HGP_OK;", "}", ""]
     return L
 
 
-def _param_range_check(var: str) -> list[str]:
-    L = ["    switch (in->param_id) {"]
+def _param_range_check(obj: str, var: str, err: str = "HGP_ERR_VALUE") -> list[str]:
+    L = [f"    switch ({obj}->param_id) {{"]
     for pid, p in PARAMS.items():
         lo, hi = p.raw_range()
         if (lo, hi) == (-(1 << 31), (1 << 31) - 1):
             continue
         L.append(f"    case {int(pid)}: if ({var} < {_lit(lo)} || {var} > {_lit(hi)}) "
-                 "return HGP_ERR_VALUE; break;")
+                 f"return {err}; break;")
     L += ["    default: break;", "    }"]
     return L
 
@@ -269,7 +275,7 @@ def _encoder(m: _Msg) -> list[str]:
     for f, off, nb, pos in m.items:
         sizes[off] = nb
         if f is None:
-            L += _param_range_check("in->value")
+            L += _param_range_check("in", "in->value")
             words.setdefault(off, []).append("(uint32_t)in->value")
             continue
         if f.kind == "reserved":

@@ -22,7 +22,7 @@ FRAME_ERROR_REASONS: tuple[str, ...] = (
     "unknown_type",  # serial: type byte names no message
     "unknown_id",  # CAN: arbitration id names no message, or an extended / broadcast misuse
     "node_id",  # node id outside 0..31, or broadcast where it is not allowed
-    "range",  # a field holds a value this protocol version does not define
+    "range",  # a field holds a value outside its documented range (or no enum member)
     "reserved",  # a reserved field is not zero
     "overflow",  # serial: bytes without a delimiter beyond the longest valid frame
 )
@@ -35,14 +35,16 @@ class ProtocolError(Exception):
 class FrameError(ProtocolError):
     """A received frame is malformed.
 
-    ``reason`` is one of :data:`FRAME_ERROR_REASONS`, for counting rejections.
+    ``reason`` is one of :data:`FRAME_ERROR_REASONS`, for counting rejections; ``field``
+    names the offending field when one is to blame (reasons "range" and "reserved").
     """
 
-    def __init__(self, message: str, reason: str):
+    def __init__(self, message: str, reason: str, field: str | None = None):
         if reason not in FRAME_ERROR_REASONS:
             raise ValueError(f"unknown FrameError reason {reason!r}")
         super().__init__(message)
         self.reason = reason
+        self.field = field
 
 
 class EncodeError(ProtocolError, ValueError):

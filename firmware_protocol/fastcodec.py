@@ -10,7 +10,9 @@ the two byte-identical. On any bad input the encoder falls back to the construct
 the EncodeError text is the same too.
 
 Fast decoders return plain ints for enums and flags (no IntEnum construction: it costs
-more than the whole decode) and skip nothing: strict enums and reserved fields are checked.
+more than the whole decode) and skip nothing: strict enums, reserved fields and every field
+whose documented range is narrower than its raw width are checked (a refused value is re-run
+through construct, so the FrameError text is the same).
 """
 
 from __future__ import annotations
@@ -35,6 +37,13 @@ def _slow_encode(msg_type: MessageType, names: tuple[str, ...], args: tuple[Any,
     return _messages.encode(msg_type, **dict(zip(names, args, strict=True)))
 
 
+def _slow_decode(msg_type: MessageType, payload: bytes) -> None:
+    """A field out of its documented range: the construct path raises the FrameError naming
+    message, field, value and range (the same text on both paths)."""
+    _messages.decode(msg_type, payload)
+    raise AssertionError(f"{msg_type!r}: fast decoder refused what construct accepts")
+
+
 def _length_error(name: str, size: int, payload: Any) -> FrameError:
     try:
         got = len(payload)
@@ -52,6 +61,7 @@ class _Gen:
             "EncodeError": EncodeError,
             "FrameError": FrameError,
             "_slow": _slow_encode,
+            "_slowdec": _slow_decode,
             "_lenerr": _length_error,
             "_mt": spec.type,
             "struct_error": struct.error,
@@ -112,6 +122,13 @@ class _Gen:
                 f"\"{self.spec.name}\" is not 0', 'reserved')"
             )
             return
+        if f.kind in ("scaled", "int") and f.narrowed:
+            var = f"_v_{f.field_name}"
+            self.decode_stmts.append(f"{var} = {raw}")
+            self.decode_stmts.append(
+                f"if not {f.raw_min} <= {var} <= {f.raw_max}: _slowdec(_mt, payload)"
+            )
+            raw = var
         if f.kind == "scaled":
             self.results.append(f"{raw} * {f.scale!r}")
             return

@@ -58,6 +58,13 @@ class Field(c.Adapter):
         self.message_name = "?"
         self.default: Any = None  # value used when the caller omits the field (None: required)
 
+    @property
+    def narrowed(self) -> bool:
+        """The documented raw range is narrower than the raw width: decoders check it."""
+        full_min = -(1 << (self.bits - 1)) if self.signed else 0
+        full_max = (1 << (self.bits - 1)) - 1 if self.signed else (1 << self.bits) - 1
+        return (self.raw_min, self.raw_max) != (full_min, full_max)
+
     # -- value limits in physical units (for DBC, docs and checks)
     @property
     def value_min(self) -> float:
@@ -106,7 +113,25 @@ class Field(c.Adapter):
             raise self.range_error(obj)
         return raw
 
+    def shown(self, raw: int) -> str:
+        """A received raw value as the error text shows it."""
+        return f"{raw}{self._unit_suffix()}"
+
+    def received_range_error(self, raw: int) -> FrameError:
+        """FrameError "range" for a received raw value outside the documented range: names
+        the message, the field, the value and the range (what the encoder would accept)."""
+        return FrameError(
+            f'field "{self.field_name}" of message "{self.message_name}" holds '
+            f"{self.shown(raw)}, outside its range {format_limit(self.value_min)} .. "
+            f"{format_limit(self.value_max)}{self._unit_suffix()}",
+            "range",
+            field=self.field_name,
+        )
+
     def _decode(self, obj: int, context: Any, path: Any) -> Any:
+        # a decoder accepts exactly what the encoder can produce (a no-op for full-width fields)
+        if not self.raw_min <= obj <= self.raw_max:
+            raise self.received_range_error(obj)
         return obj
 
 
@@ -175,7 +200,12 @@ class ScaledField(Field):
             raise self.range_error(obj)
         return raw
 
+    def shown(self, raw: int) -> str:
+        return f"{format_limit(raw * self.scale)}{self._unit_suffix()} (raw {raw})"
+
     def _decode(self, obj: int, context: Any, path: Any) -> float:
+        if not self.raw_min <= obj <= self.raw_max:
+            raise self.received_range_error(obj)
         return obj * self.scale
 
 
@@ -187,6 +217,9 @@ class ModularField(Field):
     @property
     def modulus(self) -> int:
         return 1 << self.bits
+
+    def _decode(self, obj: int, context: Any, path: Any) -> int:
+        return obj  # every raw value is a valid count
 
     def _encode(self, obj: Any, context: Any, path: Any) -> int:
         return self._as_int(obj) & (self.modulus - 1)
@@ -244,6 +277,7 @@ class EnumField(Field):
                 f'field "{self.field_name}" of message "{self.message_name}" holds {obj}, '
                 f"which is no {self.enum.__name__}",
                 "range",
+                field=self.field_name,
             )
         return obj
 
@@ -280,6 +314,7 @@ class ReservedField(Field):
                 f'reserved field "{self.field_name}" of message "{self.message_name}" is {obj}, '
                 "not 0",
                 "reserved",
+                field=self.field_name,
             )
         return 0
 

@@ -9,6 +9,7 @@ integer; each rejected case gives bytes a receiver must refuse and the FrameErro
 from __future__ import annotations
 
 import json
+import struct
 from pathlib import Path
 from typing import Any
 
@@ -26,7 +27,13 @@ from firmware_protocol.enums import (
     StatusBits,
 )
 from firmware_protocol.fields import Field
-from firmware_protocol.messages import MESSAGES, decode, encode
+from firmware_protocol.messages import (
+    MESSAGES,
+    TORQUE_REF_RAW_MAX,
+    TORQUE_REF_RAW_MIN,
+    decode,
+    encode,
+)
 from firmware_protocol.params import PARAMS
 from firmware_protocol.serial_framing import crc16, frame
 from firmware_protocol.version import PROTOCOL_VERSION_MAJOR, PROTOCOL_VERSION_MINOR
@@ -140,6 +147,11 @@ def _json_value(value: Any) -> Any:
     return int(value)
 
 
+def _raw_payload(fmt: str, *raws: int) -> bytes:
+    """Bytes no encoder would write (a raw value outside its field's range)."""
+    return struct.pack(fmt, *raws)
+
+
 def build_vectors() -> dict[str, Any]:
     accept = []
     for name, mt, node, fields in ACCEPT_CASES:
@@ -193,6 +205,18 @@ def build_vectors() -> dict[str, Any]:
         ("can_command_reserved_nonzero", can_id(MT.COMMAND, 1), bytes(7) + b"\x01", "reserved"),
         ("can_heartbeat_bad_state", can_id(MT.HEARTBEAT, 1), bytes([3]) + bytes(7), "range"),
         ("can_state_control_bad_command", can_id(MT.STATE_CONTROL, 1), bytes([9]), "range"),
+        # scaled and parameter values one raw step outside their documented ranges
+        ("can_command_torque_above_range", can_id(MT.COMMAND, 1),
+         _raw_payload("<BiBH", 1, TORQUE_REF_RAW_MAX + 1, 0, 0), "range", "torque_ref_nm"),
+        ("can_command_torque_below_range", can_id(MT.COMMAND, 1),
+         _raw_payload("<BiBH", 1, TORQUE_REF_RAW_MIN - 1, 0, 0), "range", "torque_ref_nm"),
+        ("can_param_write_period_below_range", can_id(MT.PARAM_WRITE, 1),
+         _raw_payload("<Bi", int(ParamId.CONTROL_PERIOD_US), 49), "range", "control_period_us"),
+        ("can_param_response_watchdog_above_range", can_id(MT.PARAM_RESPONSE, 1),
+         _raw_payload("<BBi", int(ParamId.WATCHDOG_TIMEOUT_US), 0, 1_000_001), "range",
+         "watchdog_timeout_us"),
+        ("can_param_response_torque_limit_negative", can_id(MT.PARAM_RESPONSE, 1),
+         _raw_payload("<BBi", int(ParamId.TORQUE_LIMIT_NM), 0, -1), "range", "torque_limit_nm"),
     ]
     return {
         "protocol_version": f"{PROTOCOL_VERSION_MAJOR}.{PROTOCOL_VERSION_MINOR}",
@@ -208,8 +232,9 @@ def build_vectors() -> dict[str, Any]:
             {"name": n, "serial_frame_hex": b.hex(), "reason": r} for n, b, r in reject_serial
         ],
         "reject_can": [
-            {"name": n, "can_id": f"0x{i:03X}", "payload_hex": d.hex(), "reason": r}
-            for n, i, d, r in reject_can
+            {"name": n, "can_id": f"0x{i:03X}", "payload_hex": d.hex(), "reason": r,
+             **({"field": more[0]} if more else {})}
+            for n, i, d, r, *more in reject_can
         ],
     }
 

@@ -11,6 +11,8 @@ change"), the Python amplifier only at its next period.
 
 from __future__ import annotations
 
+import struct
+
 import can
 import pytest
 
@@ -75,6 +77,10 @@ def session(firmware: str) -> list[tuple[float, str, str]]:
     for pid, value in [(ParamId.TELEMETRY_DIVIDER, 2), (ParamId.TORQUE_LIMIT_NM, 1.5),
                        (ParamId.HEARTBEAT_PERIOD_MS, 50), (0x30, 5), (ParamId.SERIAL_NUMBER, 3)]:
         send(M.PARAM_WRITE, messages.encode(M.PARAM_WRITE, param_id=pid, value=value))
+    # values outside their documented ranges (raw bytes: no encoder writes them); the
+    # decoders refuse them, the device answers OUT_OF_RANGE (READ_ONLY comes first)
+    send(M.PARAM_WRITE, struct.pack("<Bi", ParamId.WATCHDOG_TIMEOUT_US, 99))
+    send(M.PARAM_WRITE, struct.pack("<Bi", ParamId.SERIAL_NUMBER, -1))
     send(M.PARAM_READ, messages.encode(M.PARAM_READ, param_id=ParamId.TORQUE_LIMIT_NM))
     send(M.PARAM_READ, messages.encode(M.PARAM_READ, param_id=0x31))
     cyclic(2, 0.01)  # not enabled: ignored, warned once
@@ -83,6 +89,8 @@ def session(firmware: str) -> list[tuple[float, str, str]]:
                                         value=1))  # refused while enabled
     cyclic(150, 0.03)
     send(M.COMMAND, encode_command(seq, 0.03, flags=1))  # stale (same seq), with telemetry
+    # torque one raw step above +6.5535 N m: dropped as malformed (PROTOCOL_ERROR), no fault
+    send(M.COMMAND, struct.pack("<BiBH", (seq + 1) & 0xFF, 6_553_501, 1, 0))
     cyclic(100, -0.02)
     seq += 1
     send(M.COMMAND, encode_command(seq, 1.6), 0.001)  # torque limit
@@ -113,7 +121,8 @@ def _faults(log):
 
 def test_the_session_exercises_what_it_names(sessions):
     log = sessions["python"]
-    assert _faults(log) == [FaultCode.COMMAND_NOT_ENABLED, FaultCode.TORQUE_LIMIT,
+    assert _faults(log) == [FaultCode.COMMAND_NOT_ENABLED, FaultCode.PROTOCOL_ERROR,
+                            FaultCode.TORQUE_LIMIT,
                             FaultCode.WATCHDOG_TIMEOUT, FaultCode.ENCODER_FAULT,
                             FaultCode.COMMAND_NOT_ENABLED, FaultCode.PROTOCOL_ERROR]
     kinds = {t for _, t, _ in log}
@@ -122,6 +131,17 @@ def test_the_session_exercises_what_it_names(sessions):
              for _, t, p in log if t == "TELEMETRY"]
     assert any(stale)
     assert sum(t == "TELEMETRY" for _, t, _ in log) > 200
+
+
+def test_out_of_range_writes_are_answered_and_the_old_value_kept(sessions):
+    for log in sessions.values():
+        replies = [messages.decode(M.PARAM_RESPONSE, bytes.fromhex(p)) for _, t, p in log
+                   if t == "PARAM_RESPONSE"]
+        by_id = {int(r["param_id"]): r for r in replies}
+        assert by_id[ParamId.WATCHDOG_TIMEOUT_US]["result"].name == "OUT_OF_RANGE"
+        assert by_id[ParamId.WATCHDOG_TIMEOUT_US]["value"] == 5000  # the default, kept
+        serial = [r["result"].name for r in replies if r["param_id"] == ParamId.SERIAL_NUMBER]
+        assert serial == ["READ_ONLY", "READ_ONLY"]
 
 
 def test_c_core_sends_the_same_frames_as_the_python_amplifier(sessions):

@@ -110,3 +110,12 @@ def test_reject_can_case(case):
     with pytest.raises(FrameError) as info:
         message_for_frame(int(case["can_id"], 16), bytes.fromhex(case["payload_hex"]))
     assert info.value.reason == case["reason"]
+    if "field" in case:  # a value out of its documented range: the error names the field
+        assert info.value.field == case["field"]
+        assert f'field "{case["field"]}" of message' in str(info.value)
+
+
+def test_reject_vectors_cover_every_narrowed_range():
+    # one vector at least per message whose decoder checks a documented range
+    assert {c["field"] for c in GOLDEN["reject_can"] if "field" in c} == {
+        "torque_ref_nm", "control_period_us", "watchdog_timeout_us", "torque_limit_nm"}

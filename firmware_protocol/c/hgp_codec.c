@@ -62,6 +62,7 @@ int hgp_decode_command(const uint8_t *p, size_t len, hgp_command_t *out)
     { int64_t v_seq = (int64_t)p[0];
       out->seq = (uint8_t)v_seq; }
     { int64_t v_torque_ref_nm = (int64_t)(int32_t)hgp_u32(p + 1);
+      if (v_torque_ref_nm < -6553600 || v_torque_ref_nm > 6553500) return HGP_ERR_RANGE;
       out->torque_ref_nm_raw = (int32_t)v_torque_ref_nm; }
     { int64_t v_flags = (int64_t)p[5];
       out->flags = (uint8_t)v_flags; }
@@ -153,7 +154,27 @@ int hgp_decode_param_write(const uint8_t *p, size_t len, hgp_param_write_t *out)
     if (len != 5) return HGP_ERR_LENGTH;
     { int64_t v_param_id = (int64_t)p[0];
       out->param_id = (uint8_t)v_param_id; }
+    /* stored before the range check: on HGP_ERR_RANGE the device still knows the parameter and answers OUT_OF_RANGE */
     out->value = (int32_t)(int64_t)(int32_t)hgp_u32(p + 1);
+    switch (out->param_id) {
+    case 1: if (out->value < 100 || out->value > 1000000) return HGP_ERR_RANGE; break;
+    case 2: if (out->value < 0 || out->value > 6553500) return HGP_ERR_RANGE; break;
+    case 5: if (out->value < 0 || out->value > 1000) return HGP_ERR_RANGE; break;
+    case 6: if (out->value < 0 || out->value > 10000) return HGP_ERR_RANGE; break;
+    case 7: if (out->value < 50 || out->value > 10000) return HGP_ERR_RANGE; break;
+    case 16: if (out->value < 0 || out->value > 65535) return HGP_ERR_RANGE; break;
+    case 17: if (out->value < 0 || out->value > 65535) return HGP_ERR_RANGE; break;
+    case 18: if (out->value < 0 || out->value > 2147483647) return HGP_ERR_RANGE; break;
+    case 19: if (out->value < 0 || out->value > 65535) return HGP_ERR_RANGE; break;
+    case 20: if (out->value < 0 || out->value > 65535) return HGP_ERR_RANGE; break;
+    case 21: if (out->value < 1 || out->value > 2147483647) return HGP_ERR_RANGE; break;
+    case 32: if (out->value < 0 || out->value > 255) return HGP_ERR_RANGE; break;
+    case 33: if (out->value < 0 || out->value > 2147483647) return HGP_ERR_RANGE; break;
+    case 34: if (out->value < 0 || out->value > 1) return HGP_ERR_RANGE; break;
+    case 35: if (out->value < 0 || out->value > 3000000) return HGP_ERR_RANGE; break;
+    case 36: if (out->value < 0 || out->value > 1000000) return HGP_ERR_RANGE; break;
+    default: break;
+    }
     return HGP_OK;
 }
 
@@ -190,7 +211,27 @@ int hgp_decode_param_response(const uint8_t *p, size_t len, hgp_param_response_t
       out->param_id = (uint8_t)v_param_id; }
     { int64_t v_result = (int64_t)p[1];
       out->result = (uint8_t)v_result; }
+    /* stored before the range check: on HGP_ERR_RANGE the device still knows the parameter and answers OUT_OF_RANGE */
     out->value = (int32_t)(int64_t)(int32_t)hgp_u32(p + 2);
+    switch (out->param_id) {
+    case 1: if (out->value < 100 || out->value > 1000000) return HGP_ERR_RANGE; break;
+    case 2: if (out->value < 0 || out->value > 6553500) return HGP_ERR_RANGE; break;
+    case 5: if (out->value < 0 || out->value > 1000) return HGP_ERR_RANGE; break;
+    case 6: if (out->value < 0 || out->value > 10000) return HGP_ERR_RANGE; break;
+    case 7: if (out->value < 50 || out->value > 10000) return HGP_ERR_RANGE; break;
+    case 16: if (out->value < 0 || out->value > 65535) return HGP_ERR_RANGE; break;
+    case 17: if (out->value < 0 || out->value > 65535) return HGP_ERR_RANGE; break;
+    case 18: if (out->value < 0 || out->value > 2147483647) return HGP_ERR_RANGE; break;
+    case 19: if (out->value < 0 || out->value > 65535) return HGP_ERR_RANGE; break;
+    case 20: if (out->value < 0 || out->value > 65535) return HGP_ERR_RANGE; break;
+    case 21: if (out->value < 1 || out->value > 2147483647) return HGP_ERR_RANGE; break;
+    case 32: if (out->value < 0 || out->value > 255) return HGP_ERR_RANGE; break;
+    case 33: if (out->value < 0 || out->value > 2147483647) return HGP_ERR_RANGE; break;
+    case 34: if (out->value < 0 || out->value > 1) return HGP_ERR_RANGE; break;
+    case 35: if (out->value < 0 || out->value > 3000000) return HGP_ERR_RANGE; break;
+    case 36: if (out->value < 0 || out->value > 1000000) return HGP_ERR_RANGE; break;
+    default: break;
+    }
     return HGP_OK;
 }
 

@@ -277,7 +277,10 @@ static void on_param_write(hgp_device_t *d, const uint8_t *p, size_t len)
 {
     hgp_param_write_t m;
     int i;
-    if (hgp_decode_param_write(p, len, &m) != HGP_OK) {
+    /* HGP_ERR_RANGE: well formed, but the value is outside the parameter's range (the
+     * decoder checked it and kept param_id): answered OUT_OF_RANGE below */
+    int r = hgp_decode_param_write(p, len, &m);
+    if (r != HGP_OK && r != HGP_ERR_RANGE) {
         d->rx_errors++;
         warn(d, HGP_FAULT_PROTOCOL_ERROR, (int32_t)d->rx_errors);
         return;
@@ -292,7 +295,7 @@ static void on_param_write(hgp_device_t *d, const uint8_t *p, size_t len)
         param_reply(d, m.param_id, HGP_RESULT_READ_ONLY, d->params[i]);
     } else if (d->state == HGP_STATE_ENABLED) {
         param_reply(d, m.param_id, HGP_RESULT_NOT_WHILE_ENABLED, d->params[i]);
-    } else if (m.value < hgp_params[i].lo || m.value > hgp_params[i].hi) {
+    } else if (r == HGP_ERR_RANGE) {
         param_reply(d, m.param_id, HGP_RESULT_OUT_OF_RANGE, d->params[i]);
     } else {
         d->params[i] = m.value;

@@ -413,8 +413,16 @@ class SimulatedAmplifier:
             self._param_reply(pid, ParamResult.OK, self.params[pid])
 
     def _on_param_write(self, payload: bytes, now: float) -> None:
-        d = messages.decode(MessageType.PARAM_WRITE, payload)
-        pid, value = int(d["param_id"]), d["value"]
+        try:
+            d = messages.decode(MessageType.PARAM_WRITE, payload)
+            pid, value, in_range = int(d["param_id"]), d["value"], True
+        except FrameError as exc:
+            if exc.reason != "range":
+                raise
+            # a well-formed write of a value outside the parameter's documented range (the
+            # decoder refused it, naming the field): the protocol's answer is OUT_OF_RANGE,
+            # after the checks that come first, as in the C core
+            pid, value, in_range = payload[0], None, False
         spec = PARAMS.get(pid)  # type: ignore[call-overload]
         if spec is None or pid not in self.params:
             # echo nothing: a catalogued parameter this device lacks (simulation-only ones
@@ -424,7 +432,7 @@ class SimulatedAmplifier:
             self._param_reply(pid, ParamResult.READ_ONLY, self.params[pid])
         elif self.state == DeviceState.ENABLED:
             self._param_reply(pid, ParamResult.NOT_WHILE_ENABLED, self.params[pid])
-        elif not spec.lo <= value <= spec.hi:  # the decoder already range-checks; kept as a net
+        elif not in_range:
             self._param_reply(pid, ParamResult.OUT_OF_RANGE, self.params[pid])
         elif pid in _PLANT_PARAMS:
             self._write_plant_param(pid, value)

@@ -213,8 +213,10 @@ class CFirmwareAmplifier(SimulatedAmplifier):
         """The id of a well-formed write of the period or a simulation-only parameter."""
         try:
             pid = int(messages.decode(MessageType.PARAM_WRITE, payload)["param_id"])
-        except FrameError:
-            return None   # malformed: the C core rejects it with its own reason
+        except FrameError as exc:
+            if exc.reason != "range":
+                return None   # malformed: the C core rejects it with its own reason
+            pid = payload[0]  # well formed, value out of range: answered OUT_OF_RANGE
         return pid if pid in _PLANT_PARAMS else None
 
     def _write_plant_param_in_python(self, payload: bytes, now_s: float | None) -> None:
