@@ -32,6 +32,7 @@ from hil.drivers.errors import WatchdogFaultError
 from hil.drivers.transports import CanTransport, SerialTransport
 from hil.errors import DriverError, IncompatibleDeviceError, LinkTimeoutError
 from hil.sim.amp_config import AmplifierConfig
+from hil.sim.amplifier import WATCHDOG_LEAD_S
 from hil.sim.inprocess import InProcessAmplifier
 
 ROOT = Path(__file__).resolve().parent.parent
@@ -149,8 +150,8 @@ def test_host_that_stops_sending_leaves_the_amplifier_torque_free(serve, firmwar
                 drv.service(0.5)
             assert e.value.code == FaultCode.WATCHDOG_TIMEOUT
             # microseconds since the last command when it tripped: on time or late (starved),
-            # never more than WATCHDOG_LEAD_S (50 us) early
-            assert e.value.detail >= 4950
+            # never more than WATCHDOG_LEAD_S early
+            assert e.value.detail >= 5000 - round(WATCHDOG_LEAD_S * 1e6)
             assert drv.state == DeviceState.FAULT
         rc, err = amp.stop()
     assert "1 watchdog trips" in err and "torque free: True" in err

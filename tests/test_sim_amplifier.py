@@ -24,7 +24,7 @@ from firmware_protocol.enums import (
 from firmware_protocol.fastcodec import DECODERS, decode_telemetry, encode_command
 from hil.errors import ConfigError, UsageError
 from hil.sim.amp_config import AmplifierConfig, default_watchdog_s, load_amplifier_config
-from hil.sim.amplifier import JOINT_RAD_PER_COUNT, SimulatedAmplifier
+from hil.sim.amplifier import JOINT_RAD_PER_COUNT, WATCHDOG_LEAD_S, SimulatedAmplifier
 from hil.sim.c_amplifier import FIRMWARES, amplifier_class
 from hil.sim.faults import FaultInjection
 from hil.sim.inprocess import make_gripper
@@ -228,10 +228,11 @@ def test_watchdog_takes_torque_off_after_its_timeout(rate_hz):
     limit_s = max(3 / rate_hz, 5e-3)
     state_cmd(amp, StateCommand.ENABLE)
     command(amp, 1, 0.05)
-    clock.advance(limit_s * 0.98)
+    early_s = limit_s * 0.98 - WATCHDOG_LEAD_S  # before the (early) trip point
+    clock.advance(early_s)
     amp.poll()
     assert amp.state == DeviceState.ENABLED and not amp.torque_free
-    clock.advance(limit_s * 0.04)
+    clock.advance(limit_s * 1.02 - early_s)
     amp.poll()
     assert amp.state == DeviceState.FAULT and amp.torque_free
     (report,) = fault_reports(out(amp))

@@ -20,8 +20,9 @@ counted ``late``; a command never answered within ``exchange_timeout_s`` is coun
 ``missing`` (default 0.8 period, so the wait ends inside its own tick; the last telemetry
 is returned with ``fresh = False``); ``telemetry_timeout_s / period`` (default 3) commands
 in a row unanswered raise :class:`~hil.errors.LinkTimeoutError` after sending DISABLE, at
-the end of the third wait: at most 2.8 periods (plus the receive overshoot) after the first missing telemetry was due,
-whatever heartbeats arrive meanwhile.
+the end of the third wait: 2.8 periods (plus the receive overshoot) after the first missing
+telemetry was due (each wait counts from just before its command is written), whatever
+heartbeats arrive meanwhile.
 """
 
 from __future__ import annotations
@@ -417,10 +418,12 @@ class AmplifierDriver:
         AmplifierFaultError subclass if the amplifier faults, and LinkTimeoutError
         (after sending DISABLE) once no telemetry has come for ``telemetry_timeout_s``.
         """
+        clock = self.clock
+        # the wait runs from the moment the command is sent, not from when the transport's
+        # write returns (20-60 us on a pty or TCP): the telemetry is due from that moment
+        deadline = clock() + self.exchange_timeout_s
         seq = self.send_command(joint_torque_ref_nm)
         tel = self.telemetry
-        clock = self.clock
-        deadline = clock() + self.exchange_timeout_s
         while True:
             remaining = deadline - clock()
             got = self.poll_telemetry(remaining if remaining > 0.0 else 0.0)

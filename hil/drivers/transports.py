@@ -178,6 +178,15 @@ class CanTransport(Transport):
                 interface, channel, bitrate, fd, data_bitrate, config_context, dict(options or {})
             )
         self.description = f"CAN {self.interface} {self.channel}"
+        # python-can's slcan blocks up to its port timeout in every read, recv(0) too: a
+        # spin's last read could end that long after its deadline (0.1 period at 1 kHz).
+        # Near the deadline the spin asks the port whether a byte is waiting instead.
+        self._idle: Callable[[], bool] | None = None
+        self._read_block_s = 0.0
+        port = getattr(self.bus, "serialPortOrig", None)
+        if port is not None and getattr(port, "timeout", None):
+            self._idle = lambda: not port.in_waiting
+            self._read_block_s = float(port.timeout)
         self._tx_ids = {t: can_id(t, node_id) for t in MessageType}
         self._rx_types: dict[int, MessageType] = {}
         for t in MessageType:
@@ -265,6 +274,8 @@ class CanTransport(Transport):
         if self._peer is not None:
             return self._recv_cooperative(timeout_s)
         bus = self.bus
+        if timeout_s <= 0.0 and self._idle is not None and self._idle():
+            return None  # a poll: nothing waiting (a read would block up to its timeout)
         clock = time.perf_counter
         deadline = clock() + timeout_s
         # spin the first spin_s of the wait, never past its deadline
@@ -274,7 +285,11 @@ class CanTransport(Transport):
         while True:
             try:
                 if spin_end:
-                    msg = bus.recv(0.0)
+                    idle = self._idle
+                    if idle is not None and deadline - clock() < self._read_block_s and idle():
+                        msg = None  # nothing waiting, and a read would block past the deadline
+                    else:
+                        msg = bus.recv(0.0)
                     if msg is None:
                         if clock() < spin_end:
                             continue

@@ -75,8 +75,11 @@ JOINT_RAD_PER_COUNT = 2.0 * math.pi / (COUNTS_PER_REV * GEAR_RATIO)
 # much time; beyond it the steps are skipped and counted as an overrun.
 MAX_CATCH_UP_S = 0.5
 # The watchdog removes the torque this much before its timeout runs out, so that the torque
-# is off by the timeout, the time of the check and the fault included (inclusive bound).
-WATCHDOG_LEAD_S = 50e-6
+# is off by the timeout, the latency of the check included (inclusive bound). It covers a
+# check that comes up to 0.1 period (1 kHz) late because the process was off the CPU, which
+# the link-loss test still counts as scheduled, plus 150 us of a check gap spent on the
+# CPU (measured in the final spin: 4-17 us typically, 124 us at worst; docs/runtime.md).
+WATCHDOG_LEAD_S = 250e-6
 # SIM_MUTE_AFTER_COMMANDS: how long the device stays silent.
 SIM_MUTE_S = 0.3
 # Encoder-fault detection: count frozen while this much torque is applied ...

@@ -19,6 +19,8 @@ the ``sim-amp`` process).
 
 from __future__ import annotations
 
+import gc
+import math
 import os
 import select
 import socket
@@ -27,6 +29,7 @@ import threading
 import time
 import tty
 from collections.abc import Callable
+from dataclasses import dataclass
 
 import can
 
@@ -309,6 +312,42 @@ def run_queue_wait_s() -> float:
         return 0.0
 
 
+def voluntary_switches() -> int:
+    """How often this thread gave up the CPU by itself (slept or blocked), or 0."""
+    try:
+        with open("/proc/thread-self/status", "rb") as fh:
+            for line in fh:
+                if line.startswith(b"voluntary_ctxt_switches:"):
+                    return int(line.split()[1])
+    except (OSError, IndexError, ValueError):
+        pass
+    return 0
+
+
+def steal_s() -> float:
+    """Time the hypervisor ran something else on this machine's vCPUs, summed over them
+    (/proc/stat ``steal``, in clock ticks: 10 ms resolution), or 0."""
+    try:
+        with open("/proc/stat", "rb") as fh:
+            return int(fh.readline().split()[8]) / os.sysconf("SC_CLK_TCK")
+    except (OSError, IndexError, ValueError):
+        return 0.0
+
+
+@dataclass
+class WatchdogTrip:
+    """One watchdog trip as the serving process saw it, with what tells whether the
+    process was running when the trip was due (the link-loss test's classification)."""
+
+    elapsed_s: float      # last command -> torque removed
+    limit_s: float        # the watchdog timeout
+    run_queue_s: float    # run-queue wait over the final spin (schedstat)
+    check_gap_s: float    # the tripping check came this long after the check before it
+    off_cpu_s: float      # ... of which the thread was not executing (wall - thread CPU)
+    wake_late_s: float    # the spin began this much later than planned (its wait woke late)
+    steal_s: float        # hypervisor steal over the final spin (10 ms ticks, all vCPUs)
+
+
 class AmpServer:
     """Serve one simulated amplifier on one port."""
 
@@ -318,8 +357,7 @@ class AmpServer:
         self._stop = threading.Event()
         self._thread: threading.Thread | None = None
         self.error: BaseException | None = None
-        # (time since the last command at the trip, the timeout, run-queue wait) per trip
-        self.watchdog_reports: list[tuple[float, float, float]] = []
+        self.watchdog_reports: list[WatchdogTrip] = []  # one per watchdog trip
 
     def pump(self, max_frames: int = 0) -> int:
         """One non-blocking pass: deliver input, run time-driven work, send output.
@@ -354,12 +392,13 @@ class AmpServer:
         should_stop = stop or self._stop.is_set
         amp = self.amp
         clock = time.perf_counter
+        pump = self._checked_pump
         try:
             while not should_stop():
-                if self.pump() and spin_s:
+                if pump() and spin_s:
                     end = clock() + spin_s
                     while clock() < end:
-                        if self.pump():
+                        if pump():
                             end = clock() + spin_s
                 now = amp.clock()
                 wd = amp.watchdog_deadline()
@@ -368,29 +407,75 @@ class AmpServer:
                     continue
                 # wake for input, or for the next watchdog / heartbeat / step deadline (the
                 # watchdog's a little early: the last stretch is spun, see below)
+                self._wait_start = (amp.clock(), run_queue_wait_s(), steal_s())
                 self.port.wait(min(amp.next_deadline(now) - now, wd - WATCHDOG_SPIN_S - now,
                                    0.05))
         finally:
             amp.shutdown()
 
+    # the watchdog check that begins every pump: (wall, thread CPU time) of the last two,
+    # and the run-queue / steal figures at the start of the current spin
+    _checks: tuple[tuple[float, float], tuple[float, float]] = ((0.0, 0.0), (0.0, 0.0))
+    _spin_start: tuple[float, float, float] = (0.0, 0.0, 0.0)  # wall, run queue, steal
+    _wait_start: tuple[float, float, float] = (0.0, math.nan, math.nan)  # the last OS wait's
+
+    def _checked_pump(self) -> int:
+        """:meth:`pump`, noting when its watchdog check ran; a trip is reported wherever it
+        happens (in the final spin, or at the first check after a stall)."""
+        amp = self.amp
+        deadline = amp.watchdog_deadline()
+        trips = amp.watchdog_trips
+        self._checks = (self._checks[1], (amp.clock(), time.thread_time()))
+        n = self.pump()
+        if amp.watchdog_trips != trips:
+            self._report_trip(deadline)
+        return n
+
     def _watch_the_watchdog(self, deadline: float) -> None:
         """Spin up to the watchdog deadline, so it trips on time (an OS sleep wakes 0.1-1 ms
-        late), unless a command comes first. A trip is said on stderr with how long the
-        process waited on the run queue meanwhile: a starved simulator, not a slow watchdog."""
+        late), unless a command comes first. A trip is said on stderr with what shows
+        whether the process was running when it was due (:class:`WatchdogTrip`)."""
         amp = self.amp
+        self._spin_start = (amp.clock(), run_queue_wait_s(), steal_s())
         trips = amp.watchdog_trips
-        rq0 = run_queue_wait_s()
-        while amp.watchdog_deadline() == deadline and amp.watchdog_trips == trips:
-            self.pump()
-            if amp.clock() > deadline + 0.1:
-                break  # a clock that does not move with the wall (tests)
-        if amp.watchdog_trips != trips:
-            self.watchdog_reports.append(
-                (amp.last_watchdog_s, amp.watchdog_s, run_queue_wait_s() - rq0))
-            el, lim, rq = self.watchdog_reports[-1]
-            print(f"sim-amp: watchdog trip {el * 1e6:.0f} us after the last command (seq "
-                  f"{amp.last_seq}; limit {lim * 1e6:.0f} us); {rq * 1e6:.0f} us on the run "
-                  f"queue in the last {WATCHDOG_SPIN_S * 1e3:g} ms", file=sys.stderr, flush=True)
+        # no cyclic garbage collection in the last millisecond (a pass costs 10 us to ms):
+        # it runs after the spin, when no deadline is near
+        gc_was_enabled = gc.isenabled()
+        gc.disable()
+        try:
+            while amp.watchdog_deadline() == deadline and amp.watchdog_trips == trips:
+                self._checked_pump()
+                if amp.clock() > deadline + 0.1:
+                    break  # a clock that does not move with the wall (tests)
+        finally:
+            if gc_was_enabled:
+                gc.enable()
+
+    def _report_trip(self, deadline: float) -> None:
+        amp = self.amp
+        (t0, c0), (t1, c1) = self._checks
+        spin_wall, rq0, st0 = self._spin_start
+        planned = deadline - WATCHDOG_SPIN_S  # when the final spin should have begun
+        if not planned <= spin_wall <= deadline + 1.0:
+            # tripped outside a spin begun for this deadline: the process did not run when
+            # the spin was due (its OS wait woke late, or it stalled before the spin); the
+            # figures cover the time since the check before, and its wait if there was one
+            spin_wall = t1
+            w, rq0, st0 = self._wait_start
+            if not t0 <= w <= t1:
+                rq0 = st0 = math.nan
+        gap = t1 - t0
+        trip = WatchdogTrip(amp.last_watchdog_s, amp.watchdog_s, run_queue_wait_s() - rq0, gap,
+                            max(gap - (c1 - c0), 0.0), max(min(spin_wall, t1) - planned, 0.0),
+                            steal_s() - st0)
+        self.watchdog_reports.append(trip)
+        rq = "?" if math.isnan(trip.run_queue_s) else f"{trip.run_queue_s * 1e6:.0f}"
+        st = "?" if math.isnan(trip.steal_s) else f"{trip.steal_s * 1e6:.0f}"
+        print(f"sim-amp: watchdog trip {trip.elapsed_s * 1e6:.0f} us after the last "
+              f"command (seq {amp.last_seq}; limit {trip.limit_s * 1e6:.0f} us); "
+              f"{rq} us on the run queue in the last {WATCHDOG_SPIN_S * 1e3:g} ms; check gap "
+              f"{gap * 1e6:.0f} us, {trip.off_cpu_s * 1e6:.0f} us off the CPU; spin began "
+              f"{trip.wake_late_s * 1e6:.0f} us late; steal {st} us", file=sys.stderr, flush=True)
 
     # thread mode (in-process realtime runs)
     def start(self) -> AmpServer:
