@@ -18,7 +18,7 @@ import math
 import pytest
 
 from hil.runtime.config import load_scheduler_config
-from hil.runtime.linkloss import add_watchdog_figures, run_trials
+from hil.runtime.linkloss import LossReport, LossTrial, add_watchdog_figures, run_trials
 from hil.runtime.realtime import RealtimeSession
 from hil.runtime.simamp import SimAmpProcess
 
@@ -48,7 +48,33 @@ def test_link_loss_detected_within_spec(serve):
     ampok = rep.amp_scheduled()
     if len(host) < TRIALS // 2 or len(ampok) < TRIALS // 2:
         pytest.skip(f"MORE THAN HALF OF THE TRIALS STARVED, nothing to judge: {rep.format()}")
-    # the spec, strictly, in every trial where the process was scheduled (measured at load
-    # 3-4: host 2.50-2.84 periods, amplifier 4.950-4.962 ms; docs/runtime.md)
+    # the spec, strictly, in every trial where the process was scheduled (five runs at load
+    # 3-6: host 2.54-2.90 periods, amplifier 4.750-4.860 ms; docs/runtime.md)
     assert all(t.detect_periods <= 3.0 for t in host), rep.format()
     assert all(t.watchdog_s <= rep.watchdog_limit_s for t in ampok), rep.format()
+
+
+def _trip_line(seq, el_us, gap_us, off_us, late_us, rq="0", steal="0"):
+    return (f"sim-amp: watchdog trip {el_us} us after the last command (seq {seq}; limit 5000 "
+            f"us); {rq} us on the run queue in the last 1 ms; check gap {gap_us} us, {off_us} us "
+            f"off the CPU; spin began {late_us} us late; steal {steal} us\n")
+
+
+def test_classification_reads_each_trip_once_and_names_the_starved():
+    """The bookkeeping, without timing: which trial is starved for which side, by what."""
+    rep = LossReport(1000.0, 3.0, 5e-3, 100e-6)
+    rep.trials = [LossTrial(2.75, 0.0, last_seq=10),
+                  LossTrial(2.99, 0.0, last_seq=10, host_off_cpu_s=150e-6),  # host starved
+                  LossTrial(2.70, 0.0, last_seq=254)]
+    err = (_trip_line(12, 4751, 5, 0, 700)  # trial 1: spun, on time
+           + _trip_line(11, 6078, 1721, 1638, 71)  # trial 2: 1.6 ms off the CPU in the gap
+           + _trip_line(1, 5345, 5343, 5222, 1592, rq="?", steal="?"))  # 3: wait woke late
+    add_watchdog_figures(rep, err)
+    assert [t.watchdog_s for t in rep.trials] == pytest.approx([4.751e-3, 6.078e-3, 5.345e-3])
+    assert rep.host_scheduled() == [rep.trials[0], rep.trials[2]]
+    assert rep.amp_scheduled() == [rep.trials[0]]
+    assert math.isnan(rep.trials[2].amp_run_queue_s)
+    text = rep.format()
+    assert "host starved (1): 2.99 periods (150 us off the CPU" in text
+    assert "amplifier starved (2): 6.078 ms (check gap 1721 us, 1638 us off the CPU" in text
+    assert "5.345 ms (check gap 5343 us, 5222 us off the CPU, spin 1592 us late" in text

@@ -14,7 +14,8 @@ where it must act: the host from the first missing telemetry's due time to the d
 the amplifier between its last watchdog check before the trip and the tripping one. Its
 figure is the time the thread was *not executing* then: wall time minus its own CPU time
 (``time.thread_time``) minus the sleeps it chose (its waits for the next send, and each
-transport read that blocked counted at its longest: a lower bound). That sees run-queue waits and, where the
+transport read that blocked, up to the read's timeout: waking later than asked is the OS
+not running it). That sees run-queue waits and, where the
 kernel accounts steal (paravirt steal clock), a hypervisor stalling the vCPU; the
 run-queue wait (schedstat) and the steal ticks of /proc/stat are reported beside it. Time
 spent executing, however slow (our code, the transport, an interrupt charged to the
@@ -242,9 +243,12 @@ def add_watchdog_figures(rep: LossReport, stderr: str) -> None:
     """Each trial's watchdog trip, matched by the sequence number the amplifier heard last
     (false alarms trip it too, at other sequence numbers)."""
     trips = parse_watchdog_lines(stderr)
+    i = 0  # trials and trips are both in time order: each trip goes to one trial at most
     for trial in rep.trials:
-        for seq, el, _lim, rq, gap, off, wake, st in trips:
-            if 0 <= seq - trial.last_seq <= 3:
+        while i < len(trips):
+            seq, el, _lim, rq, gap, off, wake, st = trips[i]
+            i += 1
+            if 0 <= (seq - trial.last_seq) % 256 <= 3:
                 trial.watchdog_s = el
                 trial.amp_run_queue_s = rq
                 trial.amp_check_gap_s = gap
