@@ -192,6 +192,32 @@ def test_telemetry_loss_is_detected_within_three_periods_and_disable_sent():
             drv.clock = time.perf_counter  # close() waits in real time
 
 
+def test_the_wait_that_declares_the_loss_keeps_to_the_first_missing_replys_clock():
+    """A host whose third command goes out late (a stall) still knows the loss 2.8 periods
+    after the first missing reply was due: that wait is cut to the first one's clock."""
+    clock = StepClock(10e-6)  # every clock read: 10 us
+    with InProcessAmplifier(config=AmplifierConfig(watchdog_timeout_s=1.0)) as sim:
+        with sim.driver(clock=clock) as drv:
+            drv.connect()
+            drv.enable()
+            for _ in range(10):
+                drv.exchange(0.01)
+            sim.amp.inject = FaultInjection(drop=1.0)
+            due = clock.t
+            assert not drv.exchange(0.01).fresh  # first missing: sent at due + 10 us
+            clock.t = due + 1e-3
+            assert not drv.exchange(0.01).fresh
+            clock.t = due + 2.6e-3  # the third command goes out 0.6 ms late
+            with pytest.raises(LinkTimeoutError):
+                drv.exchange(0.01)
+            # 2.8 ms after the first was sent, plus this fake clock's last reads (10 us
+            # each); a full 0.8 ms wait from the late send would end at 3.4 ms
+            detected = clock.t - due
+            assert 2.8e-3 <= detected <= 2.9e-3, detected
+            assert drv.stats.missing == 3
+            drv.clock = time.perf_counter  # close() waits in real time
+
+
 def test_dropped_telemetry_costs_one_stale_tick_not_the_run():
     inj = FaultInjection(drop=0.05, seed=11)
     with InProcessAmplifier(inject=inj, config=AmplifierConfig(watchdog_timeout_s=1.0)) as sim:

@@ -21,8 +21,9 @@ counted ``late``; a command never answered within ``exchange_timeout_s`` is coun
 is returned with ``fresh = False``); ``telemetry_timeout_s / period`` (default 3) commands
 in a row unanswered raise :class:`~hil.errors.LinkTimeoutError` after sending DISABLE, at
 the end of the third wait: 2.8 periods (plus the receive overshoot) after the first missing
-telemetry was due (each wait counts from just before its command is written), whatever
-heartbeats arrive meanwhile.
+telemetry was due (each wait counts from just before its command is written, and the third
+one is cut to end 2.8 periods after the first was sent, should its command go out late),
+whatever heartbeats arrive meanwhile.
 """
 
 from __future__ import annotations
@@ -213,6 +214,7 @@ class AmplifierDriver:
         self._time_us = 0
         self._last_rx = clock()
         self._unanswered = 0  # cyclic commands in a row without their telemetry
+        self._first_unanswered_s = 0.0  # send time of the first of them
         self.lost_at_s = math.nan  # clock() when the link was declared lost
         self._answered_seq = -1
         self._replies: dict[MessageType, tuple] = {}
@@ -421,7 +423,16 @@ class AmplifierDriver:
         clock = self.clock
         # the wait runs from the moment the command is sent, not from when the transport's
         # write returns (20-60 us on a pty or TCP): the telemetry is due from that moment
-        deadline = clock() + self.exchange_timeout_s
+        start = clock()
+        deadline = start + self.exchange_timeout_s
+        if not self._unanswered:
+            self._first_unanswered_s = start  # this one's, if it goes unanswered
+        elif (self._unanswered + 1) * self.period_s >= self.telemetry_timeout_s - 1e-9:
+            # the wait whose miss declares the link lost keeps to the first missing reply's
+            # clock: it ends telemetry_timeout - (period - exchange_timeout) after that reply
+            # was due, even if this command went out late
+            deadline = min(deadline, self._first_unanswered_s + self.telemetry_timeout_s
+                           - self.period_s + self.exchange_timeout_s)
         seq = self.send_command(joint_torque_ref_nm)
         tel = self.telemetry
         while True:
