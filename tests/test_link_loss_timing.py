@@ -48,8 +48,8 @@ def test_link_loss_detected_within_spec(serve):
     ampok = rep.amp_scheduled()
     if len(host) < TRIALS // 2 or len(ampok) < TRIALS // 2:
         pytest.skip(f"MORE THAN HALF OF THE TRIALS STARVED, nothing to judge: {rep.format()}")
-    # the spec, strictly, in every trial where the process was scheduled (five runs at load
-    # 3-6: host 2.54-2.90 periods, amplifier 4.750-4.860 ms; docs/runtime.md)
+    # the spec, strictly, in every trial where the process was scheduled (eight runs at load
+    # 3-6: host 2.47-2.90 periods, amplifier 4.750-4.860 ms; docs/runtime.md)
     assert all(t.detect_periods <= 3.0 for t in host), rep.format()
     assert all(t.watchdog_s <= rep.watchdog_limit_s for t in ampok), rep.format()
 
