@@ -219,11 +219,14 @@ def run_trials(link, rate_hz: float, n: int, *, mute_after: int = 50,
                 due = sent[fm]
                 sleeps = vol_end - vol_at[fm]
                 # not executing, minus the sleeps chosen: each voluntary switch (a transport
-                # read that blocked) counted at its longest, so this is a lower bound of the
-                # involuntary part; the run-queue wait is one too
+                # read that blocked) up to the read's timeout, since waking later than asked
+                # is the OS not running us; the run-queue wait (over the silence) is a floor
                 off_cpu = max((wall_end - due) - (cpu_end - cpu_at[fm])
                               - (asleep - asleep_at[fm]) - sleeps * read_sleep_s, rq)
-                wait_late = detected - (sent[-1] + drv.exchange_timeout_s)
+                # the last wait's deadline (cut to the first missing reply's clock)
+                ex = drv.exchange_timeout_s
+                wait_late = detected - min(sent[-1] + ex,
+                                           due + drv.telemetry_timeout_s - period + ex)
                 rep.trials.append(LossTrial(
                     (detected - due) / period, rq, first_missing=fm - mute_after,
                     last_seq=last_seq, host_off_cpu_s=max(off_cpu, 0.0),
