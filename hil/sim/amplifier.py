@@ -75,8 +75,11 @@ JOINT_RAD_PER_COUNT = 2.0 * math.pi / (COUNTS_PER_REV * GEAR_RATIO)
 # much time; beyond it the steps are skipped and counted as an overrun.
 MAX_CATCH_UP_S = 0.5
 # The watchdog removes the torque this much before its timeout runs out, so that the torque
-# is off by the timeout, the time of the check and the fault included (inclusive bound).
-WATCHDOG_LEAD_S = 50e-6
+# is off by the timeout, the latency of the check included (inclusive bound). It covers a
+# check that comes up to 0.1 period (1 kHz) late because the process was off the CPU, which
+# the link-loss test still counts as scheduled, plus 150 us of a check gap spent on the
+# CPU (measured in the final spin: 4-17 us typically, 124 us at worst; docs/runtime.md).
+WATCHDOG_LEAD_S = 250e-6
 # SIM_MUTE_AFTER_COMMANDS: how long the device stays silent.
 SIM_MUTE_S = 0.3
 # Encoder-fault detection: count frozen while this much torque is applied ...
@@ -413,8 +416,16 @@ class SimulatedAmplifier:
             self._param_reply(pid, ParamResult.OK, self.params[pid])
 
     def _on_param_write(self, payload: bytes, now: float) -> None:
-        d = messages.decode(MessageType.PARAM_WRITE, payload)
-        pid, value = int(d["param_id"]), d["value"]
+        try:
+            d = messages.decode(MessageType.PARAM_WRITE, payload)
+            pid, value, in_range = int(d["param_id"]), d["value"], True
+        except FrameError as exc:
+            if exc.reason != "range":
+                raise
+            # a well-formed write of a value outside the parameter's documented range (the
+            # decoder refused it, naming the field): the protocol's answer is OUT_OF_RANGE,
+            # after the checks that come first, as in the C core
+            pid, value, in_range = payload[0], None, False
         spec = PARAMS.get(pid)  # type: ignore[call-overload]
         if spec is None or pid not in self.params:
             # echo nothing: a catalogued parameter this device lacks (simulation-only ones
@@ -424,7 +435,7 @@ class SimulatedAmplifier:
             self._param_reply(pid, ParamResult.READ_ONLY, self.params[pid])
         elif self.state == DeviceState.ENABLED:
             self._param_reply(pid, ParamResult.NOT_WHILE_ENABLED, self.params[pid])
-        elif not spec.lo <= value <= spec.hi:  # the decoder already range-checks; kept as a net
+        elif not in_range:
             self._param_reply(pid, ParamResult.OUT_OF_RANGE, self.params[pid])
         elif pid in _PLANT_PARAMS:
             self._write_plant_param(pid, value)
