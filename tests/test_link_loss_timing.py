@@ -1,8 +1,11 @@
 """Link loss detected on time, over slcan and socketcand, the simulated amplifier in its own
 process (issue 11): host detection <= 3 periods from the due time of the first missing
 telemetry, amplifier torque-free <= max(3 periods, 5 ms) after the last command it heard
-(inclusive), in every trial where the process concerned was scheduled. Starved trials and
-false alarms of the strict timeouts are printed apart with their figures (run with -s).
+(inclusive), strictly, in every trial where the process concerned was scheduled when it
+had to act. Starved trials (the process off the CPU, not by its choice, for more than 0.1
+period then: hil.runtime.linkloss) are counted and printed apart with their figures, and
+false alarms of the strict timeouts too (run with -s). If more than half of the trials are
+starved for either side there is nothing to judge: the test says so by skipping, loudly.
 
 Both processes take SCHED_FIFO on their own CPU where allowed (the amplifier is its own
 hardware at the bench; the host loop's real-time set-up is configs/scheduler.toml's).
@@ -10,12 +13,12 @@ hardware at the bench; the host loop's real-time set-up is configs/scheduler.tom
 
 from __future__ import annotations
 
-import os
+import math
 
 import pytest
 
 from hil.runtime.config import load_scheduler_config
-from hil.runtime.linkloss import add_watchdog_figures, run_trials
+from hil.runtime.linkloss import LossReport, LossTrial, add_watchdog_figures, run_trials
 from hil.runtime.realtime import RealtimeSession
 from hil.runtime.simamp import SimAmpProcess
 
@@ -36,29 +39,42 @@ def test_link_loss_detected_within_spec(serve):
         err = amp.close()
     add_watchdog_figures(rep, err)
     print(f"\n{serve}: {rep.format()}")
-    assert len(rep.trials) == TRIALS, rep.format()
+    # logic and counts, whatever the scheduling: every silence is detected by the host and
+    # ends torque-free at the amplifier, each trip reported with its figures
+    assert len(rep.trials) >= TRIALS // 2, rep.format()  # the rest: false alarms, retried
+    assert all(t.detect_periods <= 20.0 for t in rep.trials), rep.format()
+    assert all(math.isfinite(t.watchdog_s) for t in rep.trials), rep.format()
     host = rep.host_scheduled()
     ampok = rep.amp_scheduled()
-    # a starved trial is the exception, not the rule (measured: 0-4 of 20 here; 17 of 20
-    # once, while another process held SCHED_FIFO on the loop's CPU): with too few
-    # scheduled trials there is nothing to judge, which is said, not passed
-    if len(host) < TRIALS // 4 or len(ampok) < TRIALS // 4:
-        pytest.skip(f"too few trials where the processes were scheduled: {rep.format()}")
-    late_host = [t for t in host if t.detect_periods > 3.0]
-    late_amp = [t for t in ampok if not t.watchdog_s <= rep.watchdog_limit_s]
-    print(f"  over the bound while scheduled: host {len(late_host)}, amplifier {len(late_amp)}")
-    # Outliers with no run-queue wait of either process: the hypervisor stalling a running
-    # vCPU (steal, not seen in schedstat) and, on slcan, the pty's kernel workers (not
-    # real-time). Measured at load 12-15: 0-3 of 20 per link, by up to 0.7 period (host)
-    # and 0.11 ms (amplifier); bounded here and listed in docs/runtime.md.
-    # What always holds (logic and counts): every silence is detected by the host and ends
-    # torque-free at the amplifier, within a bound a stall cannot break by chance here.
-    assert all(t.detect_periods <= 20.0 for t in host), rep.format()
-    assert all(t.watchdog_s <= rep.watchdog_limit_s + 5e-3 for t in ampok), rep.format()
-    # The spec's figures are wall-clock figures on a VM that stalls for 10-70 ms: judged
-    # strictly on request (HIL_STRICT_TIMING=1; docs/runtime.md has the measured runs),
-    # reported otherwise, so CI does not fail on the machine's noise.
-    if os.environ.get("HIL_STRICT_TIMING") == "1":
-        assert len(late_host) <= TRIALS // 4 and len(late_amp) <= TRIALS // 4, rep.format()
-        assert all(t.detect_periods <= 4.0 for t in late_host), rep.format()
-        assert all(t.watchdog_s <= rep.watchdog_limit_s + 0.2e-3 for t in late_amp), rep.format()
+    if len(host) < TRIALS // 2 or len(ampok) < TRIALS // 2:
+        pytest.skip(f"MORE THAN HALF OF THE TRIALS STARVED, nothing to judge: {rep.format()}")
+    # the spec, strictly, in every trial where the process was scheduled (eight runs at load
+    # 3-6: host 2.47-2.90 periods, amplifier 4.750-4.860 ms; docs/runtime.md)
+    assert all(t.detect_periods <= 3.0 for t in host), rep.format()
+    assert all(t.watchdog_s <= rep.watchdog_limit_s for t in ampok), rep.format()
+
+
+def _trip_line(seq, el_us, gap_us, off_us, late_us, rq="0", steal="0"):
+    return (f"sim-amp: watchdog trip {el_us} us after the last command (seq {seq}; limit 5000 "
+            f"us); {rq} us on the run queue in the last 1 ms; check gap {gap_us} us, {off_us} us "
+            f"off the CPU; spin began {late_us} us late; steal {steal} us\n")
+
+
+def test_classification_reads_each_trip_once_and_names_the_starved():
+    """The bookkeeping, without timing: which trial is starved for which side, by what."""
+    rep = LossReport(1000.0, 3.0, 5e-3, 100e-6)
+    rep.trials = [LossTrial(2.75, 0.0, last_seq=10),
+                  LossTrial(2.99, 0.0, last_seq=10, host_off_cpu_s=150e-6),  # host starved
+                  LossTrial(2.70, 0.0, last_seq=254)]
+    err = (_trip_line(12, 4751, 5, 0, 700)  # trial 1: spun, on time
+           + _trip_line(11, 6078, 1721, 1638, 71)  # trial 2: 1.6 ms off the CPU in the gap
+           + _trip_line(1, 5345, 5343, 5222, 1592, rq="?", steal="?"))  # 3: wait woke late
+    add_watchdog_figures(rep, err)
+    assert [t.watchdog_s for t in rep.trials] == pytest.approx([4.751e-3, 6.078e-3, 5.345e-3])
+    assert rep.host_scheduled() == [rep.trials[0], rep.trials[2]]
+    assert rep.amp_scheduled() == [rep.trials[0]]
+    assert math.isnan(rep.trials[2].amp_run_queue_s)
+    text = rep.format()
+    assert "host starved (1): 2.99 periods (150 us off the CPU" in text
+    assert "amplifier starved (2): 6.078 ms (check gap 1721 us, 1638 us off the CPU" in text
+    assert "5.345 ms (check gap 5343 us, 5222 us off the CPU, spin 1592 us late" in text

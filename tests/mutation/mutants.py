@@ -39,6 +39,9 @@ LAW = "hil/control/law.py"
 ALPHA = "hil/adaptation/alpha.py"
 EXC = "hil/control/excitation.py"
 EST = "hil/estimation/impedance.py"
+EST_WINDOW = "hil/estimation/window.py"
+EST_CONTACT = "hil/estimation/contact.py"
+CONTACT_TESTS = ("tests/test_estimation_contact.py",)
 OBS = "hil/control/observers.py"
 METHOD = "hil/control/method.py"
 SUP = "hil/runtime/supervisor.py"
@@ -101,14 +104,16 @@ MUTANTS: tuple[Mutant, ...] = (
     Mutant("excitation-cosine", EXC, "s += math.sin(w * t)", "s += math.cos(w * t)", EQUATIONS,
            "eq. (9) sines, not cosines"),
     # --- estimator, eq. (7)
-    Mutant("estimator-downdate-broken", EST, "normal[1, 2] -= q1 * q2", "normal[1, 2] -= q1 * q1",
+    Mutant("estimator-downdate-broken", EST_WINDOW, "normal[1, 2] -= q1 * q2", "normal[1, 2] -= q1 * q1",
            EQUATIONS, "issue: the drift test ended on an exact recompute", ci=True),
-    Mutant("estimator-rhs-downdate-sign", EST, "rhs[2] -= q2 * qy", "rhs[2] += q2 * qy", EQUATIONS,
+    Mutant("estimator-rhs-downdate-sign", EST_WINDOW, "rhs[2] -= q2 * qy", "rhs[2] += q2 * qy", EQUATIONS,
            "running sum of the K column's right-hand side"),
     Mutant("estimator-velocity-regressor-sign", EST, "p1 = g * (r.y1 - r.y2)", "p1 = g * (r.y2 - r.y1)",
            EQUATIONS, "x'_f of the filter cascade (D column)"),
     Mutant("estimator-force-unfiltered", EST, "r.ff = a * r.ff + (1.0 - a) * force_nm", "r.ff = force_nm",
            EQUATIONS, "the force needs the same Q(s) as the position"),
+    Mutant("contact-window-not-restarted", EST_CONTACT, "        r.count = 0\n", "        r.count = r.count\n",
+           CONTACT_TESTS, "the contact estimator must drop the free-space samples at a touch"),
     # --- observers, eqs. (2)-(3)
     Mutant("observer-output-sign", OBS, "r.out_nm = r.state - jgv", "r.out_nm = r.state + jgv", UNITS,
            "DOB/RFOB estimate", ci=True),
@@ -185,4 +190,22 @@ MUTANTS: tuple[Mutant, ...] = (
            "COMMAND torque in micro-N m", ci=True),
     Mutant("codec-torque-meas-scale", MSG, "TORQUE_MEAS_SCALE_NM = 1e-4", "TORQUE_MEAS_SCALE_NM = 2e-4", CODEC,
            "TELEMETRY torque in 0.1 mN m"),
+    # --- simulated socketcand daemon, bus-log replay
+    Mutant("socketcand-listener-reaches-amplifier", "hil/sim/socketcand_server.py",
+           "        if s is not self.controller:\n            self.listen_only_drops += 1",
+           "        if False:\n            self.listen_only_drops += 1",
+           ("tests/test_socketcand_conformance.py",),
+           "one client controls: a listening client's frames never reach the amplifier"),
+    Mutant("socketcand-wrong-bus-keeps-connection", "hil/sim/socketcand_server.py",
+           'self._send(s, "< error could not open bus >")\n                    self._drop(s)',
+           'self._send(s, "< error could not open bus >")',
+           ("tests/test_socketcand_conformance.py",),
+           "protocol.md: a refused open terminates the connection"),
+    Mutant("buslog-replay-everything-is-virtual", "hil/recording/buslog_replay.py",
+           "    elif is_virtual(c.interface, c.channel):", "    elif True:",
+           ("tests/test_buslog_replay.py",),
+           "a real-looking bus without --tx-ids is refused, nothing but the probe sent"),
+    Mutant("buslog-replay-sends-early", "hil/recording/buslog_replay.py",
+           "            if left <= 0:\n", "            if left <= 0.002:\n",
+           ("tests/test_buslog_replay.py",), "no frame before its recorded offset"),
 )
