@@ -285,10 +285,9 @@ def blend_alpha(al, have_estimate, m, d, k, h, xa, va, aa, fa, xb, vb, ab, fb):
 def blend_commands(al, alpha, have_estimate, k, xa, fa, xb, fb, f_meas):
     """The blended commands x_C, f_C of eqs. (10)-(11) for this tick's alpha_A.
 
-    The robust rule completes them so that they satisfy the estimated impedance of C
-    (module docstring, 4.): the residual r = num - alpha_A den = Z_C(x_C) - f_C goes
-    into the command the demonstrations disagree on, weighted by how far the
-    demonstrations are in contact, and the force command never pulls."""
+    The robust rule completes them with the estimated impedance of C and keeps them in
+    the demonstrations' envelope out of contact (module docstring, 5. and 6.); its force
+    command never pulls. ``f_meas``: C's measured (filtered RFOB) force."""
     r = al[0]
     r.residual = 0.0
     if r.method != METHOD_ROBUST:
@@ -298,10 +297,9 @@ def blend_commands(al, alpha, have_estimate, k, xa, fa, xb, fb, f_meas):
     x_cmd = alpha * xa + beta * xb
     f_cmd = alpha * fa + beta * fb
     if r.complete != COMPLETE_OFF and have_estimate != 0:
-        # all of it while both demonstrations press with twice the floor, none once either
-        # is out of contact (free space: the demonstrations' own motion)
-        # averaged over the rule's window like alpha_A itself: num and den carry the noise of
-        # x'' and the RFOB force tick by tick
+        # averaged over the rule's window like alpha_A itself (num and den carry the noise of
+        # x'' and the RFOB force tick by tick); all of it while both demonstrations press
+        # with twice the floor, none once either is out of contact
         r.res_avg += r.ew_beta * ((r.num - alpha * r.den) - r.res_avg)
         res = r.res_avg * r.contact_w
         if r.complete == COMPLETE_FORCE:
@@ -315,12 +313,10 @@ def blend_commands(al, alpha, have_estimate, k, xa, fa, xb, fb, f_meas):
             dx = max(-lim, min(lim, dx))
             x_cmd -= dx
             r.residual = res
-    # Out of contact (the demonstrations and C: its measured force) the commands stay inside
-    # the demonstrations' own envelope (between A's and B's position and force); the envelope
-    # opens with the contact weight, so the commands follow it continuously. While C still
-    # presses it stays open: C leaves its own deformation before the envelope closes.
-    # It closes over at least release_s (the commands move from C's deformation to the
-    # envelope smoothly) and opens at once (contact needs its commands at once).
+    # Out of contact (the demonstrations and C) the commands stay inside the demonstrations'
+    # own envelope (between A's and B's position and force). It opens with the contact
+    # weight, at once; while C still presses it stays open (C leaves its own deformation
+    # first); it closes over at least release_s, so the commands follow it continuously.
     w = max(r.contact_w if have_estimate != 0 else 0.0, contact_weight(f_meas, r.contact_floor_nm))
     w = max(w, r.envelope_w - r.release_step)
     r.envelope_w = w
