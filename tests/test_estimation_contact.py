@@ -92,7 +92,7 @@ def _reconvergence_ms(method: str, sample: str, cycle: str) -> np.ndarray:
 @pytest.mark.parametrize("sample", list(load_samples()))
 def test_position_cycle_reconverges_within_20_ms_median_40_ms_worst(sample):
     """MRS replay of a position-cycle demonstration, every Table 2 sample: from the true contact
-    onset until K stays within 10% of the true tangent for the next 0.2 s. Measured
+    onset until K stays within 10% of the true tangent (hil.experiments.cycles). Measured
     (python -m hil.experiments.reconvergence): median 6.0-10.7 ms, worst 11.1 ms (hard
     springs); the paper's window: median 90-153 ms."""
     t_ms = _reconvergence_ms("contact", sample, "position")

@@ -6,11 +6,11 @@ Run: .venv/bin/python -m hil.experiments.reconvergence [--estimators paper,conta
      [--cycles position,force] [--samples balloons,...] [--rate-hz 10000] [--duration-s 10]
      [--set separate_md=true ...]
 
-For every true contact (``true_in_contact`` rising edge, ground truth) that lasts at least
-``min_contact_s``: the time from the true onset until the estimated K stays within ``tol``
-of the true tangent stiffness for the rest of the ``horizon_s`` after the onset (or of the
-contact, if shorter). A contact whose estimate is still outside at the horizon counts the
-whole horizon (the figure is then a lower bound, flagged ``settled`` False).
+Re-convergence is defined once, in :mod:`hil.experiments.cycles` (events and
+``reconvergence_s``): from the true contact onset until the estimated K stays within 10%
+of the true tangent up to the horizon (0.3 s, the end of the contact less 50 ms, or the
+next event). This study reports contact onsets only; one that never settles counts its
+whole span (a lower bound, flagged ``settled`` False).
 """
 
 from __future__ import annotations
@@ -23,34 +23,22 @@ import numpy as np
 from hil.control.commands import GraspCycle, force_cycle_commands, position_cycle_command
 from hil.control.config import GainsConfig, load_gains
 from hil.control.method import Controller, ControlMode
+from hil.experiments import cycles
 from hil.experiments.trial import run_direct
 from hil.sim.plant import SimulatedGripper, load_plant_config
 from hil.sim.samples import load_samples
 
 
-def contacts(log: np.ndarray, rate_hz: float, min_contact_s: float = 0.1) -> list[tuple[int, int]]:
-    """(onset, end) tick pairs of the true contacts lasting at least ``min_contact_s``."""
-    d = np.diff(np.r_[0, log["true_in_contact"] > 0.5, 0].astype(int))
-    return [(a, b) for a, b in zip(np.flatnonzero(d == 1), np.flatnonzero(d == -1), strict=True)
-            if (b - a) / rate_hz >= min_contact_s]
-
-
-def reconvergence_s(log: np.ndarray, rate_hz: float, tol: float = 0.10, min_contact_s: float = 0.1,
-                    horizon_s: float = 0.2) -> list[tuple[float, bool]]:
-    """Per true contact: (re-convergence time in s, settled within the horizon)."""
+def reconvergence_s(log: np.ndarray, rate_hz: float) -> list[tuple[float, bool]]:
+    """Per true contact onset: (re-convergence time in s, settled). The definition is
+    hil.experiments.cycles.reconvergence_s (one definition for the experiments and this
+    study); a contact that never settles counts its whole span, flagged False."""
+    ev = [e for e in cycles.events(log, rate_hz) if e[2] == "contact"]
     out = []
-    for a, b in contacts(log, rate_hz, min_contact_s):
-        b = min(b, a + int(round(horizon_s * rate_hz)))
-        kt = log["true_stiffness_nm_per_rad"][a:b]
-        ke = log["est_k"][a:b]
-        bad = ~(np.abs(ke - kt) <= tol * np.abs(kt))
-        idx = np.flatnonzero(bad)
-        if len(idx) == 0:
-            out.append((0.0, True))
-        elif idx[-1] == len(kt) - 1:
-            out.append(((b - a) / rate_hz, False))
-        else:
-            out.append(((idx[-1] + 1) / rate_hz, True))
+    for (i0, end, _), t in zip(ev, cycles.reconvergence_s(log, rate_hz, ev), strict=True):
+        span_s = (min(end - int(round(cycles.RELEASE_MARGIN_S * rate_hz)),
+                      i0 + int(round(cycles.HORIZON_S * rate_hz))) - i0) / rate_hz
+        out.append((span_s, False) if t is None else (t, True))
     return out
 
 
