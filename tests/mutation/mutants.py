@@ -44,6 +44,8 @@ EST_CONTACT = "hil/estimation/contact.py"
 CONTACT_TESTS = ("tests/test_estimation_contact.py",)
 OBS = "hil/control/observers.py"
 METHOD = "hil/control/method.py"
+# the blend call in method.py: demonstration A is table columns 0-3, B columns 4-7
+BLEND_CALL = "table[k, 0], table[k, 3],\n" + " " * 38 + "table[k, 4], table[k, 7], f_fb)"
 SUP = "hil/runtime/supervisor.py"
 LIMITS = "hil/safety/limits.py"
 AMP = "hil/sim/amplifier.py"
@@ -87,8 +89,8 @@ MUTANTS: tuple[Mutant, ...] = (
     Mutant("alpha-den-abs-dropped", ALPHA, "abs(den) < r.den_min", "den < r.den_min", EQUATIONS,
            "a negative den is not 'small'"),
     Mutant("alpha-warmup-ignored", ALPHA,
-           "    r.den = den\n    if have_estimate == 0:\n        r.fallback = FALLBACK_WARMUP",
-           "    r.den = den\n    if have_estimate == 2:\n        r.fallback = FALLBACK_WARMUP", EQUATIONS,
+           "m * ab\n    if have_estimate == 0:\n        r.fallback = FALLBACK_WARMUP",
+           "m * ab\n    if have_estimate == 2:\n        r.fallback = FALLBACK_WARMUP", EQUATIONS,
            "alpha_A = 1 while the estimator warms up (Section II-D)"),
     # --- excitation, eqs. (8)-(9)
     Mutant("excitation-output-zeroed", EXC, "r.out_nm = r.amplitude_nm * s", "r.out_nm = 0.0 * s",
@@ -120,13 +122,19 @@ MUTANTS: tuple[Mutant, ...] = (
     Mutant("rfob-friction-added", OBS, "(tau_applied_nm + jgv - friction)", "(tau_applied_nm + jgv + friction)",
            UNITS, "RFOB must subtract the friction model"),
     # --- the blend, eqs. (10)-(13)
-    Mutant("blend-position-demonstrations-swapped", METHOD, "x_cmd = alpha * table[k, 0] + beta * table[k, 4]",
-           "x_cmd = alpha * table[k, 4] + beta * table[k, 0]", EQUATIONS,
+    # the blend's call site (both rules): A's and B's columns of the demonstration table
+    Mutant("blend-position-demonstrations-swapped", METHOD,
+           BLEND_CALL,
+           BLEND_CALL.replace("[k, 0], table[k, 3],", "[k, 4], table[k, 3],", 1)
+           .replace("[k, 4], table[k, 7]", "[k, 0], table[k, 7]", 1), EQUATIONS,
            "eq. (10) weights (the closed-loop tests alone miss it)", ci=True),
-    Mutant("blend-force-demonstrations-swapped", METHOD, "f_cmd = alpha * table[k, 3] + beta * table[k, 7]",
-           "f_cmd = alpha * table[k, 7] + beta * table[k, 3]", EQUATIONS, "eq. (13) weights"),
-    Mutant("blend-beta-not-one-minus-alpha", METHOD, "beta = 1.0 - alpha", "beta = 1.0 + alpha",
-           CLOSED_LOOP, "eq. (14)"),
+    Mutant("blend-force-demonstrations-swapped", METHOD,
+           BLEND_CALL,
+           BLEND_CALL.replace("[k, 0], table[k, 3],", "[k, 0], table[k, 7],", 1)
+           .replace("[k, 4], table[k, 7]", "[k, 4], table[k, 3]", 1), EQUATIONS, "eq. (13) weights"),
+    # the robust rule's blend (the default; the paper's rule has its own line)
+    Mutant("blend-beta-not-one-minus-alpha", ALPHA, "    beta = 1.0 - alpha\n    x_cmd = alpha * xa",
+           "    beta = 1.0 + alpha\n    x_cmd = alpha * xa", CLOSED_LOOP, "eq. (14)"),
     # --- supervisor
     Mutant("supervisor-torque-abs-dropped", LIMITS, "if abs(tau_nm) > s.torque_limit_nm:",
            "if tau_nm > s.torque_limit_nm:", SUPERVISOR, "issue: a -20 N m command never shown to trip",
