@@ -61,6 +61,17 @@ def _wait_state(pid: int, states: str, timeout_s: float = 10.0) -> None:
         time.sleep(0.002)
 
 
+def _wait_reapable(pid: int, timeout_s: float = 10.0) -> None:
+    """Until the killed child can be reaped (WNOWAIT: it stays for the recorder's own waitpid).
+    /proc's Z comes earlier: the leader is a zombie while its other threads still exit, and
+    waitpid does not return until the whole thread group has gone (seen: one or two
+    health checks later under load)."""
+    deadline = time.monotonic() + timeout_s
+    while os.waitid(os.P_PID, pid, os.WEXITED | os.WNOWAIT | os.WNOHANG) is None:
+        assert time.monotonic() < deadline, f"recorder {pid} never became reapable"
+        time.sleep(0.002)
+
+
 def _run_with(tmp_path, writer, action_at_tick: int, action, seconds: float = 3.0):
     """A BenchRun on the in-process amplifier; ``action(run, tick)`` runs inside every
     tick from ``action_at_tick`` on."""
@@ -93,7 +104,7 @@ def test_recorder_killed_ends_the_run_torque_free(tmp_path):
             return
         pid = run._rec_proc.pid
         os.kill(pid, signal.SIGKILL)   # the test's own grandchild, by pid
-        _wait_state(pid, "Z")
+        _wait_reapable(pid)
 
     res = _run_with(tmp_path, RawRecordWriter(path), 1000, kill)
     assert res.stop_reason == "recorder_lost", res.stop_detail
