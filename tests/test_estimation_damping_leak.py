@@ -9,12 +9,22 @@ from __future__ import annotations
 import pytest
 
 from hil.experiments.estimator_study import errors
-from hil.experiments.randomized import draw_rows
+from hil.sim.samples import Sample
+
+# Rows drawn by hil.experiments.randomized.draw_rows(3, 7) before its ranges changed (issue
+# 10's 0.5-15 N m/rad position rows): written out so the study stays the one documented.
+_DRAWN = {
+    ("position", 0.59): dict(label="row 0 position sample 1", stiffness_at_ref_nm_per_rad=0.5898,
+                             hardening_per_rad=2.6422, damping_nms_per_rad=0.02565, position_number=1),
+    ("position", 0.89): dict(label="row 0 position sample 2", stiffness_at_ref_nm_per_rad=0.8919,
+                             hardening_per_rad=2.4971, damping_nms_per_rad=0.04825, position_number=2),
+    ("force", 2.99): dict(label="row 0 force sample 4", stiffness_at_ref_nm_per_rad=2.9896,
+                          hardening_per_rad=1.6056, damping_nms_per_rad=0.03402, force_number=4),
+}
 
 
-def _sample(experiment: str, k: float):
-    drawn = [s for r in draw_rows(3, 7) for s in r.values() if getattr(s, f"{experiment}_number")]
-    return min(drawn, key=lambda s: abs(s.stiffness_at_ref_nm_per_rad - k))
+def _sample(experiment: str, k: float) -> Sample:
+    return Sample(kind="spring", reference_force_nm=0.2, **_DRAWN[(experiment, k)])
 
 
 @pytest.mark.slow
