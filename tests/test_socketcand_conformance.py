@@ -9,6 +9,7 @@ the mode already in force."""
 
 from __future__ import annotations
 
+import errno
 import queue
 import select
 import socket
@@ -28,6 +29,7 @@ UNKNOWN = b"< error unknown command >"
 CMD = can_id(MessageType.COMMAND, 1)          # 0x061: a frame the amplifier takes
 TEL = can_id(MessageType.TELEMETRY, 1)        # 0x081: a frame the amplifier sends
 IDENT = can_id(MessageType.IDENTITY, 1)
+STATE = can_id(MessageType.STATE_CONTROL, 1)  # 0x021: ENABLE / DISABLE
 QUIET_S = 0.15  # how long a "no reply" row waits (the server answers within ~1 ms idle)
 
 
@@ -378,5 +380,40 @@ def test_frames_held_after_rawmode_ok_go_out_when_the_quiet_moment_ends():
             got = _poll(server, s, frames, lambda g: g.count(b">") == 2, "held frame")
             assert got.startswith(b"< ok >< frame %03X " % TEL)
             assert got.endswith(b" 0000000000000000 >")
+    finally:
+        server.close()
+
+
+def test_frames_a_controller_sent_before_closing_reach_the_bus_though_a_write_to_it_failed():
+    """A program leaving sends DISABLE and closes with frames unread (python-can's
+    shutdown): the kernel answers with a reset, and the server's next write to that client
+    fails. What the client sent before closing still reaches the amplifier and the
+    monitor (it was lost when a failed write dropped the session unread: 1 replay in 4)."""
+    server = SocketcandServer(node_id=1, port=0, channel="can0")
+    frames: list = []
+    try:
+        mon = _bcm_client(server, frames)
+        assert _exchange(server, mon, b"< rawmode >", b"< ok >", frames) == b"< ok >"
+        host = _bcm_client(server, frames)
+        assert _exchange(server, host, b"< rawmode >", b"< ok >", frames) == b"< ok >"
+        _exchange(server, host, b"< send %03X 1 01 >" % CMD, b"", frames)
+        assert frames == [(MessageType.COMMAND, b"\x01")] and server.controller.number == 2
+        assert b"%03X" % CMD in _collect(server, mon, 3.0, frames, until=b">")
+        server.write_frame(MessageType.TELEMETRY, bytes(8))  # the host never reads it
+        sess = server.sessions[1]
+        # the closing DISABLE, then close with the telemetry unread: a reset (RST)
+        host.sendall(b"< send %03X 1 00 >" % STATE)
+        host.close()
+        deadline = time.monotonic() + 5
+        while sess.sock.getsockopt(socket.SOL_SOCKET, socket.SO_ERROR) != errno.ECONNRESET:
+            assert time.monotonic() < deadline, "no reset reached the server"
+            time.sleep(0.001)
+        # the amplifier answers before the server has read the DISABLE: that write fails
+        server.write_frame(MessageType.HEARTBEAT, bytes(8))
+        got = _collect(server, mon, 3.0, frames, until=b"00 >")
+        assert frames[1:] == [(MessageType.STATE_CONTROL, b"\x00")]
+        assert (b"< frame %03X " % STATE) in got and got.endswith(b" 00 >"), got
+        assert len(server.sessions) == 1 and server.controller is None
+        mon.close()
     finally:
         server.close()

@@ -63,6 +63,7 @@ class _Session:
     quiet_until: float = 0.0
     held: list[str] = field(default_factory=list)
     jobs: BcmJobs = field(default_factory=BcmJobs)
+    leaving: bool = False  # its peer is gone: what it sent is read, nothing more goes out
 
 
 class SocketcandServer(DevicePort):
@@ -143,14 +144,32 @@ class SocketcandServer(DevicePort):
             self.controller = None  # the next client to send a frame controls
         s.mode = "closed"
 
+    def _lost(self, s: _Session) -> None:
+        """A write to ``s`` failed: its peer has closed (python-can's ``shutdown`` with
+        replies unread resets the connection). The frames it sent before closing may still
+        wait unread in our socket (a DISABLE as a program leaves): they reach the bus
+        first, then the session goes. Dropping at once lost 1 to 3 closing DISABLEs."""
+        if s.leaving or s not in self.sessions:
+            return
+        s.leaving = True
+        with contextlib.suppress(OSError):  # EAGAIN once drained; ECONNRESET after the data
+            while data := s.sock.recv(65536):
+                s.buf += data.decode("ascii", errors="replace")
+        self._parse(s)
+        self._drop(s)
+
     def _send(self, s: _Session, text: str) -> None:
         """One reply or frame to one client. The controlling client is written to at once
         (the amplifier's host); a listener's output queues when its socket is full and the
         listener is dropped past LISTENER_BACKLOG_BYTES, so a stalled monitor never stalls
         the amplifier."""
         data = text.encode("ascii")
+        if s.leaving:
+            return
         if s.out:
             self._flush(s)
+            if s.leaving:
+                return
             if s.out:
                 s.out += data
                 if len(s.out) > LISTENER_BACKLOG_BYTES:
@@ -161,7 +180,7 @@ class SocketcandServer(DevicePort):
         except BlockingIOError:
             n = 0
         except OSError:
-            self._drop(s)
+            self._lost(s)
             return
         if n == len(data):
             return
@@ -171,7 +190,7 @@ class SocketcandServer(DevicePort):
                 s.sock.sendall(data[n:])
                 s.sock.setblocking(False)
             except OSError:
-                self._drop(s)
+                self._lost(s)
             return
         s.out += data[n:]
 
@@ -181,7 +200,7 @@ class SocketcandServer(DevicePort):
         except BlockingIOError:
             return
         except OSError:
-            self._drop(s)
+            self._lost(s)
             return
         del s.out[:n]
 
