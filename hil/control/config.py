@@ -61,6 +61,9 @@ class EstimatorConfig(StrictModel):
     contact_off_nm: float = Field(0.005, gt=0, le=100)
     contact_off_s: float = Field(0.002, gt=0, le=1)
     min_samples_s: float = Field(0.002, gt=0, le=1)
+    # at a detected contact the window keeps its newest samples whose filtered force exceeds
+    # onset_nm (the touch began before contact_on_nm was crossed); 0: the window starts empty
+    onset_nm: float = Field(0.003, ge=0, le=100)
     # contact method: M and D from the high-passed (excitation band) regressors, memory
     # md_memory_s, cut to md_carry_s at each detected contact; solved every md_every ticks
     separate_md: bool = False
@@ -80,7 +83,8 @@ class EstimatorConfig(StrictModel):
         if self.method != "contact":
             return {}
         return {k: getattr(self, k) for k in (
-            "contact_on_nm", "contact_off_nm", "contact_off_s", "min_samples_s", "separate_md", "highpass_hz",
+            "contact_on_nm", "contact_off_nm", "contact_off_s", "min_samples_s", "onset_nm", "separate_md",
+            "highpass_hz",
             "md_memory_s", "md_carry_s", "md_min_s", "md_every", "md_skip_s", "quad_ridge_rad", "d_ridge_rad_s")}
 
 

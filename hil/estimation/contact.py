@@ -42,6 +42,7 @@ from hil.estimation.window import (
     STATUS_NONFINITE_RESULT,
     STATUS_OK,
     STATUS_WARMING_UP,
+    refresh_sums,
     solve_scaled_cholesky,
     window_add,
 )
@@ -73,6 +74,7 @@ CONTACT_FIELDS = [
     ("md_skip", "i8"),           # window samples after a restart before the band sums take any
     ("quad_ridge4", "f8"),       # quad_ridge_rad ** 4
     ("d_ridge2", "f8"),          # d_ridge_rad_s ** 2
+    ("onset_nm", "f8"),          # at a detected contact, keep the newest samples whose force exceeds this
     ("rfob_j", "f8"),            # the RFOB's inertia (kg m^2): its pseudo-differentiation term
     ("zq", "f8"),                # Q(s) applied to x''_f
     ("x3", "f8"), ("x4", "f8"), ("qy", "f8"), ("qp0", "f8"), ("qp1", "f8"),  # window sums of x^3, x^4, x^2 y, ..
@@ -86,7 +88,8 @@ METHODS = {"paper": METHOD_PAPER, "contact": METHOD_CONTACT}
 def init_contact(r, method: str, period_s: float, *, contact_on_nm: float, contact_off_nm: float,
                  contact_off_s: float, min_samples_s: float, separate_md: bool, highpass_hz: float,
                  md_memory_s: float, md_carry_s: float, md_min_s: float, md_every: int, md_skip_s: float,
-                 quad_ridge_rad: float, d_ridge_rad_s: float, rfob_inertia_kgm2: float = 0.0) -> None:
+                 quad_ridge_rad: float, d_ridge_rad_s: float, onset_nm: float = 0.0,
+                 rfob_inertia_kgm2: float = 0.0) -> None:
     """Write the contact settings into the estimator record ``r`` (one row)."""
     r["method"] = METHODS[method]
     r["contact_on_nm"] = contact_on_nm
@@ -103,6 +106,7 @@ def init_contact(r, method: str, period_s: float, *, contact_on_nm: float, conta
     r["md_skip"] = int(round(md_skip_s / period_s))
     r["quad_ridge4"] = quad_ridge_rad ** 4
     r["d_ridge2"] = d_ridge_rad_s ** 2
+    r["onset_nm"] = onset_nm
     r["rfob_j"] = rfob_inertia_kgm2
 
 
@@ -212,6 +216,64 @@ def _extra_sums(r, p0, p1, p2, y, sign):
 
 
 @njit(cache=True)
+def _onset_samples(r, ring):
+    """How many of the window's newest samples already touch: those since the filtered force
+    last was below ``onset_nm`` (the detector's threshold is crossed some ms after the onset)."""
+    if r.onset_nm <= 0.0:
+        return 0
+    n = r.n_window
+    k = 0
+    while k < r.count:
+        i = r.idx - 1 - k
+        if i < 0:
+            i += n
+        if not (ring[i, 4] > r.onset_nm):
+            break
+        k += 1
+    return k
+
+
+@njit(cache=True)
+def _keep_newest(r, ring, keep):
+    """Restart the window with its ``keep`` newest samples, moved to ring rows 0..keep-1."""
+    n = r.n_window
+    start = r.idx - keep
+    if start >= 0:
+        for i in range(keep):  # ascending: the destination is below the source
+            for c in range(5):
+                ring[i, c] = ring[start + i, c]
+    else:
+        tail = -start  # samples at the ring's end, n - tail .. n - 1; then 0 .. idx - 1
+        for i in range(r.idx - 1, -1, -1):  # descending: the destination is above the source
+            for c in range(5):
+                ring[tail + i, c] = ring[i, c]
+        for i in range(tail):
+            for c in range(5):
+                ring[i, c] = ring[n - tail + i, c]
+    r.count = keep
+    r.idx = keep if keep < n else 0
+
+
+@njit(cache=True)
+def _refresh_live(r, ring, normal, rhs):
+    """Exact sums over the window's samples, ring rows idx - count .. idx - 1 (cyclic)."""
+    n = r.n_window
+    normal[:, :] = 0.0
+    rhs[:] = 0.0
+    r.x3 = r.x4 = r.qy = r.qp0 = r.qp1 = 0.0
+    for k in range(r.count):
+        i = r.idx - r.count + k
+        if i < 0:
+            i += n
+        for a in range(4):
+            pa = ring[i, a]
+            rhs[a] += pa * ring[i, 4]
+            for b in range(4):
+                normal[a, b] += pa * ring[i, b]
+        _extra_sums(r, ring[i, 0], ring[i, 1], ring[i, 2], ring[i, 4], 1.0)
+
+
+@njit(cache=True)
 def contact_step(r, ring, normal, rhs, work, p0, p1, p2, y, force_nm):
     """The ``contact`` method, one filtered sample; returns the status (impedance's codes)."""
     r.restarted = 0
@@ -221,12 +283,13 @@ def contact_step(r, ring, normal, rhs, work, p0, p1, p2, y, force_nm):
     r.zq = r.a * r.zq + (1.0 - r.a) * p0
     y = y - r.rfob_j * (p0 - r.zq)
     if detect_contact(r, force_nm):
-        r.count = 0
-        r.idx = 0
+        keep = _onset_samples(r, ring) if r.in_contact == 1 else 0
+        _keep_newest(r, ring, keep)
         r.since_refresh = 0
-        normal[:, :] = 0.0
-        rhs[:] = 0.0
+        refresh_sums(ring, keep, normal, rhs)
         r.x3 = r.x4 = r.qy = r.qp0 = r.qp1 = 0.0
+        for i in range(keep):
+            _extra_sums(r, ring[i, 0], ring[i, 1], ring[i, 2], ring[i, 4], 1.0)
         r.restarts += 1
         r.restarted = 1
         if r.in_contact == 1:
@@ -238,10 +301,8 @@ def contact_step(r, ring, normal, rhs, work, p0, p1, p2, y, force_nm):
         _extra_sums(r, ring[i, 0], ring[i, 1], ring[i, 2], ring[i, 4], -1.0)
     _extra_sums(r, p0, p1, p2, y, 1.0)
     window_add(r, ring, normal, rhs, p0, p1, p2, y)
-    if r.since_refresh == 0:  # window_add recomputed its sums exactly: so do the extra ones
-        r.x3 = r.x4 = r.qy = r.qp0 = r.qp1 = 0.0
-        for i in range(r.count):
-            _extra_sums(r, ring[i, 0], ring[i, 1], ring[i, 2], ring[i, 4], 1.0)
+    if r.since_refresh == 0:  # window_add recomputed its sums: redo them, and the extra ones, exactly
+        _refresh_live(r, ring, normal, rhs)
     if r.count < r.min_samples:
         r.status = STATUS_WARMING_UP
         return r.status
