@@ -61,6 +61,30 @@ def test_contact_method_restarts_at_contact_and_converges_within_20_ms():
     assert abs(k_p[i20] / 2.0 - 1) > 0.3                   # the paper's window still mixes free space
 
 
+def test_restart_keeps_the_samples_since_the_force_passed_onset_nm():
+    """At the detected contact the window keeps its newest samples whose filtered force is above
+    onset_nm (the touch began before contact_on_nm was crossed); with onset_nm = 0 it starts
+    empty. Measured: detection 5.7 ms after the onset, 24 samples kept (the Q^2-filtered force
+    passes 0.003 N m 2.3 ms before the detection), all of them in contact."""
+    x, f = _synthetic(2.0, 0.05, 1500)
+    onset = int(np.argmax(x > 0))
+    kept = {}
+    for onset_nm in (0.0, 0.003):
+        est = ImpedanceEstimator(G_RAD_S, 0.1, 1 / RATE_HZ, 1e-9, "contact",
+                                 **_contact_kwargs(separate_md=False, onset_nm=onset_nm))
+        for i in range(len(x)):
+            est.step(x[i], f[i])
+            if est.buf.rec[0]["restarts"] == 1:
+                kept[onset_nm] = (i, int(est.buf.rec[0]["count"]))
+                break
+    detected, n0 = kept[0.0]
+    assert n0 == 1                          # only the detecting sample
+    assert kept[0.003][0] == detected       # the detector itself is unchanged
+    n = kept[0.003][1]
+    assert 12 <= n <= 48
+    assert detected - n + 1 > onset         # no free-space sample is kept
+
+
 def test_controller_reports_contact_flag_and_restarts_in_the_output_record():
     rate = 10_000.0
     cycle = GraspCycle()
@@ -93,7 +117,7 @@ def _reconvergence_ms(method: str, sample: str, cycle: str) -> np.ndarray:
 def test_position_cycle_reconverges_within_20_ms_median_40_ms_worst(sample):
     """MRS replay of a position-cycle demonstration, every Table 2 sample: from the true contact
     onset until K stays within 10% of the true tangent (hil.experiments.cycles). Measured
-    (python -m hil.experiments.reconvergence): median 6.0-10.7 ms, worst 11.1 ms (hard
+    (python -m hil.experiments.reconvergence): median 3.3-12.0 ms, worst 13.1 ms (hard
     springs); the paper's window: median 90-153 ms."""
     t_ms = _reconvergence_ms("contact", sample, "position")
     assert len(t_ms) >= 1
@@ -103,14 +127,30 @@ def test_position_cycle_reconverges_within_20_ms_median_40_ms_worst(sample):
 
 @pytest.mark.slow
 @pytest.mark.timeout(900)
+@pytest.mark.parametrize("sample", ["sponges", "vinyl_balls", "soft_springs"])
+def test_force_cycle_reconverges_within_20_ms_median_40_ms_worst_on_the_samples_that_meet_it(sample):
+    """MRS replay of a force-cycle (FORCE_HANDOVER) demonstration: the samples on which the issue's
+    targets are met. Measured (python -m hil.experiments.reconvergence --cycles force): sponges
+    14.2 / 18.5 ms (26.1 / 45.9 ms before the window kept the samples since onset_nm), vinyl balls
+    9.3 / 9.4 ms, soft springs 10.0 / 33.3 ms. Balloons, puffs and the three stiff samples miss
+    the 40 ms worst (docs/control.md)."""
+    t_ms = _reconvergence_ms("contact", sample, "force")
+    assert len(t_ms) == 5
+    assert np.median(t_ms) <= 20.0
+    assert t_ms.max() <= 40.0
+
+
+@pytest.mark.slow
+@pytest.mark.timeout(900)
 def test_paper_window_takes_about_100_ms_and_contact_beats_it_in_force_cycles():
     """The baseline's figure (paper window: median 90 ms on position cycles of hard springs,
     140 ms on force cycles of balloons) and the force cycle, where the contact estimator is
-    faster than the paper's but misses 20 ms on the soft samples (measured median 52 ms on
-    balloons: the finger stands still during the hand-over, so the window has little motion
-    to fit)."""
+    faster than the paper's but misses 20 ms on balloons (measured median 51.7 ms: the estimate
+    is about 12% low through the fast closing after the hand-over's standstill) and reaches it on
+    puffs (18.8 ms median; 49 ms worst)."""
     assert 70.0 <= np.median(_reconvergence_ms("paper", "hard_springs", "position")) <= 130.0
     paper = np.median(_reconvergence_ms("paper", "balloons", "force"))
     contact = np.median(_reconvergence_ms("contact", "balloons", "force"))
     assert paper >= 100.0
     assert contact <= 0.6 * paper
+    assert np.median(_reconvergence_ms("contact", "puffs", "force")) <= 20.0
