@@ -154,3 +154,40 @@ def test_paper_window_takes_about_100_ms_and_contact_beats_it_in_force_cycles():
     assert paper >= 100.0
     assert contact <= 0.6 * paper
     assert np.median(_reconvergence_ms("contact", "puffs", "force")) <= 20.0
+
+
+def _layered_position_cycle(**settings):
+    """MRS replay of a position-cycle demonstration on the layered object (balloon skin over a
+    hard-spring core, configs/samples/changing.toml): the log and its events."""
+    from hil.experiments import cycles
+
+    rate = RATE_HZ
+    cycle = GraspCycle()
+    pc = load_plant_config()
+    pc = pc.model_copy(update={"plant": pc.plant.model_copy(update=cycle.simulated_plant())})
+    sample = cycles.layered_samples()[cycles.LAYERED_SAMPLE]
+    g = with_estimator(load_gains(), "contact", **settings)
+    ctrl = Controller(g, rate, ControlMode.POSITION, position_cmd_rad=position_cycle_command(rate, 10.0, cycle))
+    demo = run_direct(ctrl, SimulatedGripper(pc, sample, 1 / rate, seed=1)).demonstration("position")
+    log = run_direct(Controller(g, rate, ControlMode.MRS, demo_a=demo),
+                     SimulatedGripper(pc, sample, 1 / rate, seed=3)).log
+    ev = cycles.events(log, rate)
+    return log, ev, cycles.reconvergence_s(log, rate, ev)
+
+
+@pytest.mark.slow
+@pytest.mark.timeout(900)
+def test_change_detector_restarts_at_the_layered_objects_core():
+    """The residual change detector (step_nm + step_rel |f| for step_s) restarts the window when
+    the finger reaches the core inside a grasp. Measured: the first step of each of the five
+    grasps settles in 6.9-22.9 ms with the detector, 65-97 ms without (step_nm = 0); 20 restarts
+    against the 10 contact/release edges."""
+    rc_on = _layered_position_cycle()
+    rc_off = _layered_position_cycle(step_nm=0.0)
+    for (_, ev, rc), lo, hi in ((rc_on, 0.0, 0.045), (rc_off, 0.05, 0.3)):
+        into_core = [r for n, (e, r) in enumerate(zip(ev, rc, strict=True))
+                     if e[2] == "step" and ev[n - 1][2] == "contact"]
+        assert len(into_core) == 5
+        assert all(r is not None and lo <= r <= hi for r in into_core), into_core
+    assert int(rc_on[0]["est_restart_count"][-1]) == 20
+    assert int(rc_off[0]["est_restart_count"][-1]) == 10

@@ -64,6 +64,12 @@ class EstimatorConfig(StrictModel):
     # at a detected contact the window keeps its newest samples whose filtered force exceeds
     # onset_nm (the touch began before contact_on_nm was crossed); 0: the window starts empty
     onset_nm: float = Field(0.003, ge=0, le=100)
+    # change detector inside a contact: the window restarts when the one-step residual stays
+    # beyond step_nm + step_rel |f|, one sign, for step_s (once the window holds step_min_s); 0: off
+    step_nm: float = Field(0.005, ge=0, le=100)
+    step_rel: float = Field(0.05, ge=0, le=10)
+    step_s: float = Field(0.002, gt=0, le=1)
+    step_min_s: float = Field(0.01, ge=0, le=10)
     # contact method: M and D from the high-passed (excitation band) regressors, memory
     # md_memory_s, cut to md_carry_s at each detected contact; solved every md_every ticks
     separate_md: bool = False
@@ -83,7 +89,9 @@ class EstimatorConfig(StrictModel):
         if self.method != "contact":
             return {}
         return {k: getattr(self, k) for k in (
-            "contact_on_nm", "contact_off_nm", "contact_off_s", "min_samples_s", "onset_nm", "separate_md",
+            "contact_on_nm", "contact_off_nm", "contact_off_s", "min_samples_s", "onset_nm", "step_nm", "step_s",
+            "step_rel", "step_min_s",
+            "separate_md",
             "highpass_hz",
             "md_memory_s", "md_carry_s", "md_min_s", "md_every", "md_skip_s", "quad_ridge_rad", "d_ridge_rad_s")}
 

@@ -75,6 +75,13 @@ CONTACT_FIELDS = [
     ("quad_ridge4", "f8"),       # quad_ridge_rad ** 4
     ("d_ridge2", "f8"),          # d_ridge_rad_s ** 2
     ("onset_nm", "f8"),          # at a detected contact, keep the newest samples whose force exceeds this
+    ("step_nm", "f8"),           # change detector: |one-step residual| above this ...
+    ("step_rel", "f8"),          # ... plus this fraction of the force ...
+    ("step_ticks", "i8"),        # ... with one sign for this many ticks restarts the window; 0: off
+    ("step_min", "i8"),          # window samples before the detector watches
+    ("step_run", "i8"),
+    ("step_sign", "i8"),
+    ("steps", "i8"),             # restarts by the change detector
     ("rfob_j", "f8"),            # the RFOB's inertia (kg m^2): its pseudo-differentiation term
     ("zq", "f8"),                # Q(s) applied to x''_f
     ("x3", "f8"), ("x4", "f8"), ("qy", "f8"), ("qp0", "f8"), ("qp1", "f8"),  # window sums of x^3, x^4, x^2 y, ..
@@ -89,6 +96,7 @@ def init_contact(r, method: str, period_s: float, *, contact_on_nm: float, conta
                  contact_off_s: float, min_samples_s: float, separate_md: bool, highpass_hz: float,
                  md_memory_s: float, md_carry_s: float, md_min_s: float, md_every: int, md_skip_s: float,
                  quad_ridge_rad: float, d_ridge_rad_s: float, onset_nm: float = 0.0,
+                 step_nm: float = 0.0, step_rel: float = 0.0, step_s: float = 0.002, step_min_s: float = 0.01,
                  rfob_inertia_kgm2: float = 0.0) -> None:
     """Write the contact settings into the estimator record ``r`` (one row)."""
     r["method"] = METHODS[method]
@@ -107,6 +115,10 @@ def init_contact(r, method: str, period_s: float, *, contact_on_nm: float, conta
     r["quad_ridge4"] = quad_ridge_rad ** 4
     r["d_ridge2"] = d_ridge_rad_s ** 2
     r["onset_nm"] = onset_nm
+    r["step_nm"] = step_nm
+    r["step_rel"] = step_rel
+    r["step_ticks"] = max(1, int(round(step_s / period_s))) if step_nm > 0 else 0
+    r["step_min"] = int(round(step_min_s / period_s))
     r["rfob_j"] = rfob_inertia_kgm2
 
 
@@ -255,6 +267,19 @@ def _keep_newest(r, ring, keep):
 
 
 @njit(cache=True)
+def _restart(r, ring, normal, rhs, keep):
+    """Restart the window with its ``keep`` newest samples."""
+    _keep_newest(r, ring, keep)
+    r.since_refresh = 0
+    refresh_sums(ring, keep, normal, rhs)
+    r.x3 = r.x4 = r.qy = r.qp0 = r.qp1 = 0.0
+    for i in range(keep):
+        _extra_sums(r, ring[i, 0], ring[i, 1], ring[i, 2], ring[i, 4], 1.0)
+    r.restarts += 1
+    r.restarted = 1
+
+
+@njit(cache=True)
 def _refresh_live(r, ring, normal, rhs):
     """Exact sums over the window's samples, ring rows idx - count .. idx - 1 (cyclic)."""
     n = r.n_window
@@ -283,17 +308,25 @@ def contact_step(r, ring, normal, rhs, work, p0, p1, p2, y, force_nm):
     r.zq = r.a * r.zq + (1.0 - r.a) * p0
     y = y - r.rfob_j * (p0 - r.zq)
     if detect_contact(r, force_nm):
-        keep = _onset_samples(r, ring) if r.in_contact == 1 else 0
-        _keep_newest(r, ring, keep)
-        r.since_refresh = 0
-        refresh_sums(ring, keep, normal, rhs)
-        r.x3 = r.x4 = r.qy = r.qp0 = r.qp1 = 0.0
-        for i in range(keep):
-            _extra_sums(r, ring[i, 0], ring[i, 1], ring[i, 2], ring[i, 4], 1.0)
-        r.restarts += 1
-        r.restarted = 1
+        _restart(r, ring, normal, rhs, _onset_samples(r, ring) if r.in_contact == 1 else 0)
+        r.step_run = 0
         if r.in_contact == 1:
             discount_band(r)
+    elif r.step_ticks > 0 and r.in_contact == 1 and r.have_estimate == 1 and r.count >= r.step_min:
+        # the object changed inside the grasp (a layer's end): the newest samples keep leaving the
+        # last fit's prediction on one side; restart with them
+        res = y - (r.m * p0 + r.d * p1 + r.k * p2 + r.h)
+        band = r.step_nm + r.step_rel * abs(y)
+        sign = 1 if res > band else (-1 if res < -band else 0)
+        if sign == 0 or sign != r.step_sign:
+            r.step_run = 0
+        r.step_sign = sign
+        if sign != 0:
+            r.step_run += 1
+            if r.step_run >= r.step_ticks:
+                _restart(r, ring, normal, rhs, min(r.step_run - 1, r.count))
+                r.step_run = 0
+                r.steps += 1
     if r.separate_md == 1:
         band_update(r, p0, p1, p2, y)
     if r.count >= r.n_window:  # the sample leaving the window leaves the extra sums too
