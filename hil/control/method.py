@@ -78,7 +78,7 @@ OUT_DTYPE = np.dtype(
         ("est_ok", "f8"),
         ("est_status", "f8"),
         ("est_in_contact", "f8"),    # the estimator's contact detector (contact method; 0 for paper)
-        ("est_restart_count", "f8"),  # window restarts so far (contact and release edges)
+        ("est_restart_count", "f8"),  # window restarts so far (contact and release edges, detected changes)
         ("noise_nm", "f8"),
         ("tau_ref_nm", "f8"),
         ("w_for", "f8"),
