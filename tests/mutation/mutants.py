@@ -114,7 +114,7 @@ MUTANTS: tuple[Mutant, ...] = (
            EQUATIONS, "x'_f of the filter cascade (D column)"),
     Mutant("estimator-force-unfiltered", EST, "r.ff = a * r.ff + (1.0 - a) * force_nm", "r.ff = force_nm",
            EQUATIONS, "the force needs the same Q(s) as the position"),
-    Mutant("contact-window-not-restarted", EST_CONTACT, "        r.count = 0\n", "        r.count = r.count\n",
+    Mutant("contact-window-not-restarted", EST_CONTACT, "    r.count = keep\n", "    r.count = r.count\n",
            CONTACT_TESTS, "the contact estimator must drop the free-space samples at a touch"),
     # --- observers, eqs. (2)-(3)
     Mutant("observer-output-sign", OBS, "r.out_nm = r.state - jgv", "r.out_nm = r.state + jgv", UNITS,
