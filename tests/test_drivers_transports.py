@@ -242,3 +242,68 @@ def test_spinning_receive_still_honours_the_timeout():
     finally:
         c.close()
         peer.shutdown()
+
+
+def test_a_socketcand_link_delivers_its_closing_frames_though_the_daemon_reads_late():
+    """Closing with the daemon's frames unread resets the connection, and the kernel
+    throws away what it has not sent yet: a daemon that reads slowly (here: a 1 KiB
+    receive buffer, nothing read until the client closes) lost the closing DISABLE.
+    Closing half-closes and waits for the daemon's EOF instead."""
+    import threading
+
+    from firmware_protocol.can_ids import can_id
+
+    lsock = socket.socket()
+    lsock.setsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF, 1024)  # a small window
+    lsock.bind(("127.0.0.1", 0))
+    lsock.listen(1)
+    closing = threading.Event()
+    got: dict = {}
+
+    def daemon():
+        while True:  # the transport's reachability check connects first, then the bus
+            conn, _ = lsock.accept()
+            conn.sendall(b"< hi >")
+            try:
+                if conn.recv(64):  # < open can0 >
+                    break
+            except ConnectionResetError:  # the check closed with < hi > unread
+                pass
+            conn.close()
+        conn.sendall(b"< ok >")
+        conn.recv(64)  # < rawmode >
+        conn.sendall(b"< ok >")
+        for _ in range(10):  # frames the client never reads
+            conn.sendall(b"< frame 081 1765000000.000000 0011223344556677 >")
+        closing.wait(10)
+        time.sleep(0.1)  # the client is closing now
+        data = b""
+        try:
+            while chunk := conn.recv(65536):
+                data += chunk
+        except OSError as exc:
+            got["error"] = exc.errno
+        got["data"] = data
+        conn.close()
+
+    th = threading.Thread(target=daemon)
+    th.start()
+    try:
+        t = CanTransport(1, interface="socketcand", channel="can0",
+                         options={"host": "127.0.0.1", "port": lsock.getsockname()[1]})
+        for i in range(60):  # ~2 kB: more than the daemon's window, less than our buffer
+            t.send(MessageType.COMMAND, encode_command(i, 0.001 * i))
+        t.send(MessageType.STATE_CONTROL, b"\x00")
+        closing.set()
+        t0 = time.monotonic()
+        t.close()
+        # the half-close waited for the daemon's EOF: 0.1 s, bounded by 1 s
+        assert time.monotonic() - t0 < 1.5
+        th.join(10)
+    finally:
+        closing.set()
+        lsock.close()
+    sends = got["data"].count(b"< send %03X " % can_id(MessageType.COMMAND, 1))
+    assert "error" not in got and sends == 60, (got.get("error"), sends)
+    # python-can writes the data bytes unpadded; without the half-close: reset after 20
+    assert got["data"].endswith(b"< send %03X 1 0 >" % can_id(MessageType.STATE_CONTROL, 1))

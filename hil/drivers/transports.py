@@ -359,7 +359,29 @@ class CanTransport(Transport):
             return
         self._closed = True
         with contextlib.suppress(Exception):
+            _half_close_socketcand(self.bus)
+        with contextlib.suppress(Exception):
             self.bus.shutdown()
+
+
+# how long closing a socketcand link waits for the daemon to close its side
+SOCKETCAND_CLOSE_WAIT_S = 1.0
+
+
+def _half_close_socketcand(bus: can.BusABC) -> None:
+    """python-can's socketcand client closes its TCP socket with the daemon's frames
+    unread: the kernel then resets the connection and throws away what it has not sent
+    yet (the closing DISABLE among it, when the daemon's window was full). A half-close
+    (FIN behind the queued bytes), then reading until the daemon closes its side, delivers
+    all of it; bounded by SOCKETCAND_CLOSE_WAIT_S if the daemon never closes."""
+    sock = getattr(bus, "_SocketCanDaemonBus__socket", None)  # python-can keeps it private
+    if not isinstance(sock, socket.socket):
+        return
+    sock.shutdown(socket.SHUT_WR)
+    deadline = time.monotonic() + SOCKETCAND_CLOSE_WAIT_S
+    while (left := deadline - time.monotonic()) > 0:
+        if not select.select([sock], [], [], left)[0] or not sock.recv(65536):
+            return
 
 
 # ------------------------------------------------------------------------ serial
