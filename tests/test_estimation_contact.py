@@ -9,10 +9,10 @@ import numpy as np
 import pytest
 
 from hil.control.commands import GraspCycle, position_cycle_command
-from hil.control.config import load_gains
+from hil.control.config import load_gains, with_estimator
 from hil.control.method import Controller, ControlMode
 from hil.estimation.impedance import ImpedanceEstimator
-from hil.experiments.reconvergence import cycle_replay_log, reconvergence_s, with_estimator
+from hil.experiments.reconvergence import cycle_replay_log, reconvergence_s
 from hil.experiments.trial import run_direct
 from hil.sim.plant import SimulatedGripper, load_plant_config
 from hil.sim.samples import load_samples

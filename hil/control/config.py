@@ -11,7 +11,7 @@ from pydantic import Field
 
 from hil.config import CONFIG_DIR, StrictModel, load
 from hil.control.handover import HandoverConfig
-from hil.errors import ConfigError
+from hil.errors import ConfigError, UsageError
 
 DEFAULT_GAINS_PATH = CONFIG_DIR / "gains.toml"
 
@@ -165,6 +165,21 @@ class GainsConfig(StrictModel):
             raise ConfigError(
                 f"loop rate {rate_hz:g} Hz is too slow for feedback.lowpass_hz = {self.feedback.lowpass_hz:g}"
             )
+
+
+def with_estimator(gains: GainsConfig, method: str | None, **settings) -> GainsConfig:
+    """``gains`` with estimator.method set to ``method`` (None: unchanged) and any other
+    [estimator] ``settings``, validated: a bad name or value is one UsageError line."""
+    if method is None and not settings:
+        return gains
+    update = dict(settings) if method is None else {**settings, "method": method}
+    try:
+        est = EstimatorConfig.model_validate({**gains.estimator.model_dump(), **update})
+    except ValueError as exc:   # pydantic's ValidationError: one line naming the choices
+        lines = str(exc).splitlines()
+        msg = lines[2].strip() if len(lines) > 2 else str(exc)
+        raise UsageError(f"estimator {method!r}: {msg}") from None
+    return gains.model_copy(update={"estimator": est})
 
 
 def load_gains(path: str | Path | None = None) -> GainsConfig:

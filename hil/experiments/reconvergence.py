@@ -21,7 +21,7 @@ import tomllib
 import numpy as np
 
 from hil.control.commands import GraspCycle, force_cycle_commands, position_cycle_command
-from hil.control.config import GainsConfig, load_gains
+from hil.control.config import GainsConfig, load_gains, with_estimator
 from hil.control.method import Controller, ControlMode
 from hil.experiments import cycles
 from hil.experiments.trial import run_direct
@@ -40,10 +40,6 @@ def reconvergence_s(log: np.ndarray, rate_hz: float) -> list[tuple[float, bool]]
                       i0 + int(round(cycles.HORIZON_S * rate_hz))) - i0) / rate_hz
         out.append((span_s, False) if t is None else (t, True))
     return out
-
-
-def with_estimator(gains: GainsConfig, method: str, **settings) -> GainsConfig:
-    return gains.model_copy(update={"estimator": gains.estimator.model_copy(update={"method": method, **settings})})
 
 
 def cycle_replay_log(gains: GainsConfig, sample_name: str, cycle_kind: str, rate_hz: float = 10_000.0,

@@ -45,7 +45,7 @@ import numpy as np
 
 from hil.adaptation.demonstration import Demonstration
 from hil.control.commands import GraspCycle, paper_force_command, paper_position_command
-from hil.control.config import GainsConfig, load_gains
+from hil.control.config import GainsConfig, load_gains, with_estimator
 from hil.control.method import Controller, ControlMode
 from hil.errors import UsageError
 from hil.experiments import cycles
@@ -219,22 +219,6 @@ def plan(config: ReproduceConfig) -> Plan:
                     ))
     return Plan(config, samples_path, samples, gains, plant_cfg, limits, resolved, list(demos.values()), replays,
                 notes)
-
-
-def with_estimator(gains: GainsConfig, method: str | None) -> GainsConfig:
-    """``gains`` with estimator.method set to ``method`` (None: unchanged), validated."""
-    if method is None:
-        return gains
-    if "method" not in type(gains.estimator).model_fields:
-        if method == "paper":
-            return gains
-        raise UsageError(f"estimator {method!r}: this build has only the paper's estimator")
-    try:
-        est = type(gains.estimator).model_validate({**gains.estimator.model_dump(), "method": method})
-    except ValueError as exc:   # pydantic's ValidationError: one line naming the choices
-        msg = str(exc).splitlines()[2].strip() if len(str(exc).splitlines()) > 2 else str(exc)
-        raise UsageError(f"estimator {method!r}: {msg}") from None
-    return gains.model_copy(update={"estimator": est})
 
 
 def estimator_name(gains: GainsConfig) -> str:

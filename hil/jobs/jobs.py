@@ -24,7 +24,7 @@ from hil.control.commands import (
     paper_position_command,
     position_cycle_command,
 )
-from hil.control.config import DEFAULT_GAINS_PATH, GainsConfig, load_gains
+from hil.control.config import DEFAULT_GAINS_PATH, GainsConfig, load_gains, with_estimator
 from hil.control.method import OUT_UNITS, Controller, ControlMode
 from hil.errors import RecordingError, UsageError
 from hil.jobs.jobwriter import JobWriter
@@ -106,8 +106,6 @@ def _file_sha256(path: Path) -> str:
 
 
 def _gains(spec: BenchSpec) -> GainsConfig:
-    from hil.experiments.reproduce import with_estimator
-
     return with_estimator(load_gains(spec.gains_path), spec.estimator)
 
 
