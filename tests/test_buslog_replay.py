@@ -10,6 +10,7 @@ from pathlib import Path
 
 import can
 import pytest
+from _socketcand_pump import SocketcandPump
 
 from firmware_protocol.can_ids import can_id
 from firmware_protocol.enums import MessageType
@@ -164,29 +165,19 @@ def test_replay_onto_a_virtual_bus_as_recorded_and_filtered(recorded, capsys):
     assert f"replayed {len(want)} of {len(log)} frames" in capsys.readouterr().out
 
 
-class _Pump:
+class _Pump(SocketcandPump):
     """A socketcand server with no amplifier behind it (like a real bus's daemon, as far
     as the replay can tell), served from its own thread."""
 
     def __init__(self) -> None:
-        self.server = SocketcandServer(node_id=1, port=0, channel="can0")
-        self.frames: list = []
-        self._stop = threading.Event()
-        self._t = threading.Thread(target=self._run, daemon=True)
-        self._t.start()
-
-    def _run(self) -> None:
-        while not self._stop.is_set():
-            self.frames.extend(self.server.read_frames())
-            self.server.wait(0.002)
+        super().__init__(SocketcandServer(node_id=1, port=0, channel="can0"))
 
     def args(self) -> list[str]:
         return ["--interface", "socketcand", "--channel", "can0", "--can-option",
                 f"host={self.server.host}", "--can-option", f"port={self.server.port}"]
 
     def close(self) -> None:
-        self._stop.set()
-        self._t.join(5)
+        self.stop()
         self.server.close()
 
 

@@ -10,7 +10,6 @@ the mode already in force."""
 from __future__ import annotations
 
 import errno
-import queue
 import select
 import socket
 import threading
@@ -18,6 +17,7 @@ import time
 
 import can
 import pytest
+from _socketcand_pump import SocketcandPump
 
 from firmware_protocol.can_ids import can_id
 from firmware_protocol.enums import MessageType
@@ -237,38 +237,6 @@ def test_bcm_cyclic_send_job_add_update_delete_reaches_the_amplifier():
         server.close()
 
 
-class _Pump:
-    """The server served from its own thread (python-can's client blocks in its
-    handshake); the amplifier's frames are written from that thread too."""
-
-    def __init__(self, server: SocketcandServer) -> None:
-        self.server = server
-        self.frames: list = []
-        self.to_write: queue.Queue = queue.Queue()
-        self._stop = threading.Event()
-        self._t = threading.Thread(target=self._run, daemon=True)
-        self._t.start()
-
-    def _run(self) -> None:
-        while not self._stop.is_set():
-            self.frames.extend(self.server.read_frames())
-            while not self.to_write.empty():
-                self.server.write_frame(*self.to_write.get())
-            self.server.wait(0.002)
-
-    def until(self, cond, what, wait_s=5.0):
-        deadline = time.monotonic() + wait_s
-        while time.monotonic() < deadline:
-            if cond():
-                return
-            time.sleep(0.005)
-        raise AssertionError(what)
-
-    def stop(self) -> None:
-        self._stop.set()
-        self._t.join(5)
-
-
 def _recv_all(bus: can.BusABC, n: int, wait_s: float = 5.0) -> list[can.Message]:
     out: list[can.Message] = []
     deadline = time.monotonic() + wait_s
@@ -281,7 +249,7 @@ def _recv_all(bus: can.BusABC, n: int, wait_s: float = 5.0) -> list[can.Message]
 
 def test_several_clients_one_controls_the_others_listen():
     server = SocketcandServer(node_id=1, port=0, channel="can0")
-    pump = _Pump(server)
+    pump = SocketcandPump(server)
     opts = {"interface": "socketcand", "host": server.host, "port": server.port,
             "channel": "can0"}
     try:
