@@ -22,6 +22,7 @@ from hil.control.commands import GraspCycle
 from hil.experiments import reproduce as rp
 from hil.experiments.cycles import EXPERIMENT_CYCLE, commands, quantity
 from hil.experiments.figures import cycle_figure, pattern_figure
+from hil.experiments.patterns import PATTERNS
 from hil.experiments.results import write_results
 from hil.experiments.tables import markdown_table, pattern_rows, swap_rows, transition_rows
 
@@ -44,7 +45,7 @@ def main() -> None:
     cycle = EXPERIMENT_CYCLE if a.release_ramp_s is None else GraspCycle(ramp_s=a.release_ramp_s)
     a.out.mkdir(parents=True, exist_ok=True)
     # compile (or load numba's cache) first: a stale cache would put a compile into the timed runs
-    rp.run(rp.ReproduceConfig(experiments=EXPERIMENTS, patterns=(rp.PATTERNS[3],), rate_hz=a.rate_hz,
+    rp.run(rp.ReproduceConfig(experiments=EXPERIMENTS, patterns=(PATTERNS[3],), rate_hz=a.rate_hz,
                               duration_s=0.5, jobs=1))
     for est in ("paper", "contact"):
         cfg = rp.ReproduceConfig(experiments=EXPERIMENTS, rate_hz=a.rate_hz, duration_s=10.0, jobs=a.jobs,

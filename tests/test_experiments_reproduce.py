@@ -19,6 +19,7 @@ from hil.control.method import Controller, ControlMode
 from hil.errors import UsageError
 from hil.experiments import reproduce as rp
 from hil.experiments.patterns import PATTERNS
+from hil.experiments.reproduce import worker
 from hil.experiments.results import read_results, write_results
 from hil.experiments.trial import run_direct
 from hil.sim.plant import SimulatedGripper
@@ -167,8 +168,8 @@ def test_bad_input_fails_before_any_trial(tmp_path, monkeypatch):
     def boom(*_a, **_k):
         raise AssertionError("a trial ran")
 
-    monkeypatch.setattr(rp, "_warm_up", boom)
-    monkeypatch.setattr(rp, "_run_demo", boom)
+    monkeypatch.setattr(worker, "warm_up", boom)
+    monkeypatch.setattr(worker, "run_demo", boom)
     short = tmp_path / "short.toml"
     short.write_text("".join(
         f"[samples.s{n}]\nlabel = \"S{n}\"\nstiffness_at_ref_nm_per_rad = {n}.0\nhardening_per_rad = 0.1\n"

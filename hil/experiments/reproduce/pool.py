@@ -1,0 +1,75 @@
+"""Running a plan's trials: in this process (one job) or on a process pool.
+
+Trials are independent tasks. The demonstrations go first; a replay is submitted as
+soon as its demonstrations exist. Results come back through two callbacks, in the
+order the trials finish (the caller puts them back in plan order).
+"""
+
+from __future__ import annotations
+
+import multiprocessing
+from collections.abc import Callable
+from concurrent.futures import FIRST_COMPLETED, Future, ProcessPoolExecutor, wait
+
+import numpy as np
+
+from hil.experiments.reproduce import worker
+from hil.experiments.reproduce.planning import DemoTask, Plan, ReplayTask
+
+DemoDone = Callable[[DemoTask, np.ndarray, dict], None]
+ReplayDone = Callable[[ReplayTask, dict, "np.ndarray | None"], None]
+
+
+def init_args(p: Plan) -> tuple:
+    """The arguments of :func:`hil.experiments.reproduce.worker.init` for this plan."""
+    cfg = p.config
+    return (p.gains, p.plant, p.samples, cfg.rate_hz, cfg.duration_s, p.limits, p.cycle)
+
+
+def execute(p: Plan, jobs: int, on_demo: DemoDone, on_replay: ReplayDone) -> None:
+    """Run every demonstration and replay of ``p`` on ``jobs`` processes (1: this one)."""
+    if jobs == 1:
+        _serial(p, on_demo, on_replay)
+    else:
+        _pooled(p, jobs, on_demo, on_replay)
+
+
+def _serial(p: Plan, on_demo: DemoDone, on_replay: ReplayDone) -> None:
+    worker.init(*init_args(p))
+    tables: dict[tuple[str, int, int], np.ndarray] = {}
+    for d in p.demos:
+        task, table, info = worker.run_demo(d)
+        tables[task.key] = table
+        on_demo(task, table, info)
+    for t in p.replays:
+        on_replay(*worker.run_replay(t, tables[t.demo_a], tables[t.demo_b] if t.demo_b else None))
+
+
+def _pooled(p: Plan, jobs: int, on_demo: DemoDone, on_replay: ReplayDone) -> None:
+    # fork: workers inherit the compiled functions warmed up in this process (no second compile)
+    ctx = multiprocessing.get_context("fork" if "fork" in multiprocessing.get_all_start_methods() else None)
+    tables: dict[tuple[str, int, int], np.ndarray] = {}
+    waiting = list(p.replays)
+    with ProcessPoolExecutor(max_workers=jobs, mp_context=ctx, initializer=worker.pool_init,
+                             initargs=init_args(p)) as pool:
+        pending: dict[Future, str] = {pool.submit(worker.run_demo, d): "demo" for d in p.demos}
+        try:
+            while pending:
+                finished, _ = wait(pending, return_when=FIRST_COMPLETED)
+                for fut in finished:
+                    kind = pending.pop(fut)
+                    if kind == "demo":
+                        task, table, info = fut.result()
+                        tables[task.key] = table
+                        on_demo(task, table, info)
+                    else:
+                        on_replay(*fut.result())
+                ready = [t for t in waiting if t.demo_a in tables and (t.demo_b is None or t.demo_b in tables)]
+                for t in ready:
+                    waiting.remove(t)
+                    tb = tables[t.demo_b] if t.demo_b else None
+                    pending[pool.submit(worker.run_replay, t, tables[t.demo_a], tb)] = "replay"
+        except BaseException:
+            for fut in pending:
+                fut.cancel()
+            raise
