@@ -200,6 +200,11 @@ def safety_record(limits: LimitsConfig | None = None) -> np.ndarray:
     return _DEFAULT_SAFETY[0].copy()
 
 
+def make_log_buffer(ticks: int) -> np.ndarray:
+    """A buffer for :func:`run_direct`'s ``log_buffer`` of ``ticks`` rows."""
+    return np.zeros((ticks, len(LOG_DTYPE.names)))
+
+
 def rmse(a: np.ndarray, b: np.ndarray) -> float:
     return float(np.sqrt(np.mean((np.asarray(a) - np.asarray(b)) ** 2)))
 
@@ -268,11 +273,27 @@ def run_direct(
     reference_position_rad: np.ndarray | None = None,
     reference_force_nm: np.ndarray | None = None,
     limits: LimitsConfig | None = None,
+    log_buffer: np.ndarray | None = None,
 ) -> TrialResult:
     """Run the controller against the plant for the whole command, under the safety
-    ``limits`` (default configs/safety.toml); return the log and the trial's stats."""
+    ``limits`` (default configs/safety.toml); return the log and the trial's stats.
+
+    ``log_buffer``: a C-contiguous float64 array of at least (ticks, len(LOG_DTYPE))
+    (:func:`make_log_buffer`) to write the log into instead of a new one; the result's log
+    is then a view of it, valid until the buffer is used again. The loop writes every
+    element of every tick's row, so nothing of an earlier trial shows through; a
+    harness running trial after trial saves a fresh 20-MB allocation (and its page
+    faults) per trial.
+    """
     n = controller.n_ticks - controller.tick
-    log2d = np.zeros((n, len(LOG_DTYPE.names)))
+    width = len(LOG_DTYPE.names)
+    if log_buffer is None:
+        log2d = np.zeros((n, width))
+    else:
+        if (log_buffer.dtype != np.float64 or log_buffer.ndim != 2 or log_buffer.shape[0] < n
+                or log_buffer.shape[1] != width or not log_buffer.flags.c_contiguous):
+            raise ValueError(f"log_buffer must be C-contiguous float64 of at least ({n}, {width})")
+        log2d = log_buffer[:n]
     out_flat = controller.out.view(np.float64)  # aliases the controller's output record
     stats = np.zeros(N_STATS)
     _run_loop(n, gripper.rec, log2d, out_flat, safety_record(limits), stats, *controller.args)

@@ -3,10 +3,16 @@
 Trials are independent tasks. The demonstrations go first; a replay is submitted as
 soon as its demonstrations exist. Results come back through two callbacks, in the
 order the trials finish (the caller puts them back in plan order).
+
+On a forked pool the demonstrations' tables (3.2 MB each at 10 kHz, 10 s) live in one
+block of shared memory mapped before the fork: a worker writes its demonstration there
+and every replay reads it there, so no table is pickled through a pipe (a spawned pool
+sends them with the tasks).
 """
 
 from __future__ import annotations
 
+import mmap
 import multiprocessing
 from collections.abc import Callable
 from concurrent.futures import FIRST_COMPLETED, Future, ProcessPoolExecutor, wait
@@ -20,10 +26,23 @@ DemoDone = Callable[[DemoTask, np.ndarray, dict], None]
 ReplayDone = Callable[[ReplayTask, dict, "np.ndarray | None"], None]
 
 
-def init_args(p: Plan) -> tuple:
+def init_args(p: Plan, shared: dict | None = None) -> tuple:
     """The arguments of :func:`hil.experiments.reproduce.worker.init` for this plan."""
     cfg = p.config
-    return (p.gains, p.plant, p.samples, cfg.rate_hz, cfg.duration_s, p.limits, p.cycle)
+    return (p.gains, p.plant, p.samples, cfg.rate_hz, cfg.duration_s, p.limits, p.cycle, shared)
+
+
+def _shared_tables(p: Plan) -> dict[tuple[str, int, int], np.ndarray]:
+    """One (4, ticks) float64 array per demonstration, all in one anonymous shared mapping
+    (inherited by forked processes; freed with the last view)."""
+    worker.init(*init_args(p))   # the commands, to know each demonstration's length
+    ticks = [worker.demo_ticks(d.experiment) for d in p.demos]
+    block = np.frombuffer(mmap.mmap(-1, max(1, 8 * 4 * sum(ticks))), dtype=np.float64)
+    out, at = {}, 0
+    for d, n in zip(p.demos, ticks, strict=True):
+        out[d.key] = block[at:at + 4 * n].reshape(4, n)
+        at += 4 * n
+    return out
 
 
 def execute(p: Plan, jobs: int, on_demo: DemoDone, on_replay: ReplayDone) -> None:
@@ -47,11 +66,14 @@ def _serial(p: Plan, on_demo: DemoDone, on_replay: ReplayDone) -> None:
 
 def _pooled(p: Plan, jobs: int, on_demo: DemoDone, on_replay: ReplayDone) -> None:
     # fork: workers inherit the compiled functions warmed up in this process (no second compile)
-    ctx = multiprocessing.get_context("fork" if "fork" in multiprocessing.get_all_start_methods() else None)
-    tables: dict[tuple[str, int, int], np.ndarray] = {}
+    # and the shared tables
+    fork = "fork" in multiprocessing.get_all_start_methods()
+    ctx = multiprocessing.get_context("fork" if fork else None)
+    shared = _shared_tables(p) if fork else {}
+    tables: dict[tuple[str, int, int], np.ndarray | None] = {}
     waiting = list(p.replays)
     with ProcessPoolExecutor(max_workers=jobs, mp_context=ctx, initializer=worker.pool_init,
-                             initargs=init_args(p)) as pool:
+                             initargs=init_args(p, shared)) as pool:
         pending: dict[Future, str] = {pool.submit(worker.run_demo, d): "demo" for d in p.demos}
         try:
             while pending:
@@ -60,8 +82,8 @@ def _pooled(p: Plan, jobs: int, on_demo: DemoDone, on_replay: ReplayDone) -> Non
                     kind = pending.pop(fut)
                     if kind == "demo":
                         task, table, info = fut.result()
-                        tables[task.key] = table
-                        on_demo(task, table, info)
+                        tables[task.key] = table   # None: in the shared block
+                        on_demo(task, shared.get(task.key, table), info)
                     else:
                         on_replay(*fut.result())
                 ready = [t for t in waiting if t.demo_a in tables and (t.demo_b is None or t.demo_b in tables)]

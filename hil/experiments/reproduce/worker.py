@@ -1,8 +1,10 @@
 """One trial of the reproduction, as a worker process runs it.
 
-State is set once per process (:func:`init`); tasks carry only names, seeds and the
-demonstrations' tables. Every trial calls the one compiled implementation of the
-method (``hil.experiments.trial.run_direct``); nothing here re-implements it. Every
+State is set once per process (:func:`init`); tasks carry only names and seeds. A
+demonstration's table (x, x', x'', f: one row each) travels with the replay task, or,
+on a forked pool, is written once into memory shared by all processes (:func:`init`'s
+``shared``) and read from there. Every trial calls the one compiled implementation of
+the method (``hil.experiments.trial.run_direct``); nothing here re-implements it. Every
 trial (demonstrations included) runs under the bench's safety limits: a trial that
 trips stops there and is recorded as failed, with its reason and time.
 """
@@ -23,7 +25,7 @@ from hil.experiments import cycles
 from hil.experiments.patterns import CYCLE_EXPERIMENTS
 from hil.experiments.press import position_scale
 from hil.experiments.reproduce.planning import DemoTask, ReplayTask, estimator_name
-from hil.experiments.trial import TrialResult, rmse, run_direct
+from hil.experiments.trial import TrialResult, make_log_buffer, rmse, run_direct
 from hil.safety.config import LimitsConfig
 from hil.sim.plant import MotorFile, SimulatedGripper
 from hil.sim.samples import Sample
@@ -34,8 +36,14 @@ _CTX: dict = {}
 
 
 def init(gains: GainsConfig, plant_cfg: MotorFile, samples: dict[str, Sample], rate_hz: float,
-         duration_s: float, limits: LimitsConfig, cycle: GraspCycle = cycles.EXPERIMENT_CYCLE) -> None:
-    """Set this process's trial context (every task of a run shares it)."""
+         duration_s: float, limits: LimitsConfig, cycle: GraspCycle = cycles.EXPERIMENT_CYCLE,
+         shared: dict[tuple[str, int, int], np.ndarray] | None = None) -> None:
+    """Set this process's trial context (every task of a run shares it).
+
+    ``shared``: demonstration tables (DemoTask.key -> (4, ticks) array) in memory that this
+    process and the processes forked from it all see: :func:`run_demo` fills its own in
+    place and returns no table, :func:`run_replay` reads them when given none.
+    """
     _CTX.update(
         gains=gains, plant=plant_cfg, samples=samples, rate_hz=rate_hz, limits=limits,
         plant_cycle=cycles.cycle_plant(plant_cfg, cycle),
@@ -46,7 +54,31 @@ def init(gains: GainsConfig, plant_cfg: MotorFile, samples: dict[str, Sample], r
         },
         # computed on first use: a worker of the paper's experiments never builds them
         cycle=cycle, duration_s=duration_s, cycle_commands={},
+        log_buffer=None,   # one per process, reused by every trial (hil.experiments.trial.run_direct)
+        shared=shared if shared is not None else {},
     )
+
+
+def demo_ticks(experiment: str) -> int:
+    """Ticks of a demonstration of ``experiment`` (the length of its command)."""
+    if experiment in CYCLE_EXPERIMENTS:
+        return len(_cycle_cmds(experiment)["position"])
+    return len(_CTX["commands"][experiment])
+
+
+def _log_buffer(ticks: int) -> np.ndarray:
+    buf = _CTX.get("log_buffer")
+    if buf is None or buf.shape[0] < ticks:
+        buf = _CTX["log_buffer"] = make_log_buffer(ticks)
+    return buf
+
+
+def _table(res: TrialResult, mode: str, out: np.ndarray | None) -> np.ndarray:
+    """The demonstration MRS replays (TrialResult.demonstration), as one row per channel."""
+    d = res.demonstration(mode)
+    table = out if out is not None else np.empty((4, d.n_samples))
+    table[0], table[1], table[2], table[3] = d.position_rad, d.velocity_rad_s, d.acceleration_rad_s2, d.force_nm
+    return table
 
 
 def pool_init(*args) -> None:
@@ -118,54 +150,50 @@ def _stats_info(result: TrialResult) -> dict:
     }
 
 
-def run_demo(task: DemoTask) -> tuple[DemoTask, np.ndarray, dict]:
-    """Pure position (or force) control of the sample with eq. (19) (or (20))."""
+def run_demo(task: DemoTask) -> tuple[DemoTask, np.ndarray | None, dict]:
+    """Pure position (or force) control of the sample with eq. (19) (or (20)); the table is
+    None when it went into the shared tables (:func:`init`)."""
     t0 = time.process_time()
-    if task.experiment in CYCLE_EXPERIMENTS:
-        return _run_cycle_demo(task, t0)
-    rate, cmd = _CTX["rate_hz"], _CTX["commands"][task.experiment]
-    if task.experiment == "position":
-        ctrl = Controller(_CTX["gains"], rate, ControlMode.POSITION, position_cmd_rad=cmd, limits=_CTX["limits"])
-        res = run_direct(ctrl, _gripper(task.sample, task.seed), reference_position_rad=cmd, limits=_CTX["limits"])
+    rate, lim = _CTX["rate_hz"], _CTX["limits"]
+    if task.experiment in CYCLE_EXPERIMENTS:   # a grasp-cycle demonstration (hil.experiments.cycles)
+        cmds = _cycle_cmds(task.experiment)
+        ctrl = cycles.demo_controller(task.experiment, _CTX["gains"], rate, cmds, lim)
+        ref = cycles.reference_kwargs(task.experiment, cmds)
+    elif task.experiment == "position":
+        cmd = _CTX["commands"]["position"]
+        ctrl = Controller(_CTX["gains"], rate, ControlMode.POSITION, position_cmd_rad=cmd, limits=lim)
+        ref = {"reference_position_rad": cmd}
     else:
-        ctrl = Controller(_CTX["gains"], rate, ControlMode.FORCE, force_cmd_nm=cmd, limits=_CTX["limits"])
-        res = run_direct(ctrl, _gripper(task.sample, task.seed), reference_force_nm=cmd, limits=_CTX["limits"])
-    table = res.demonstration(task.experiment).table()
+        cmd = _CTX["commands"]["force"]
+        ctrl = Controller(_CTX["gains"], rate, ControlMode.FORCE, force_cmd_nm=cmd, limits=lim)
+        ref = {"reference_force_nm": cmd}
+    res = run_direct(ctrl, _gripper(task.sample, task.seed, task.experiment), limits=lim,
+                     log_buffer=_log_buffer(ctrl.n_ticks), **ref)
+    shared = _CTX["shared"].get(task.key)
+    table = _table(res, cycles.quantity(task.experiment), shared)
     truth, measured = trial_rmse(res, task.experiment)
     info = {"rmse_true": truth, "rmse_measured": measured, "steps": len(res.log),
             "cpu_s": time.process_time() - t0, **_stats_info(res)}
-    return task, table, info
+    return task, (None if shared is not None else table), info
 
 
-def _run_cycle_demo(task: DemoTask, t0: float) -> tuple[DemoTask, np.ndarray, dict]:
-    """A grasp-cycle demonstration (hil.experiments.cycles)."""
-    cmds = _cycle_cmds(task.experiment)
-    ctrl = cycles.demo_controller(task.experiment, _CTX["gains"], _CTX["rate_hz"], cmds, _CTX["limits"])
-    res = run_direct(ctrl, _gripper(task.sample, task.seed, task.experiment), limits=_CTX["limits"],
-                     **cycles.reference_kwargs(task.experiment, cmds))
-    table = res.demonstration(cycles.quantity(task.experiment)).table()
-    truth, measured = trial_rmse(res, task.experiment)
-    info = {"rmse_true": truth, "rmse_measured": measured, "steps": len(res.log),
-            "cpu_s": time.process_time() - t0, **_stats_info(res)}
-    return task, table, info
+def _demo_from_table(table: np.ndarray | None, key: tuple[str, int, int], experiment: str) -> Demonstration:
+    t = table if table is not None else _CTX["shared"][key]
+    return Demonstration(_CTX["rate_hz"], t[0], t[1], t[2], t[3], cycles.quantity(experiment), key[2])
 
 
-def _demo_from_table(table: np.ndarray, experiment: str, sample: str) -> Demonstration:
-    mode = cycles.quantity(experiment)
-    return Demonstration(_CTX["rate_hz"], table[:, 0], table[:, 1], table[:, 2], table[:, 3], mode, sample)
-
-
-def run_replay(task: ReplayTask, table_a: np.ndarray, table_b: np.ndarray | None
+def run_replay(task: ReplayTask, table_a: np.ndarray | None = None, table_b: np.ndarray | None = None
                ) -> tuple[ReplayTask, dict, np.ndarray | None]:
-    """MRS (one demonstration) or the proposed method (two) on sample C; RMSE against the original command."""
+    """MRS (one demonstration) or the proposed method (two) on sample C; RMSE against the original
+    command. Tables not given are read from the shared tables (:func:`init`)."""
     t0 = time.process_time()
     rate = _CTX["rate_hz"]
     cyc = task.experiment in CYCLE_EXPERIMENTS
-    demo_a = _demo_from_table(table_a, task.experiment, task.demo_a[2])
-    if table_b is None:
+    demo_a = _demo_from_table(table_a, task.demo_a, task.experiment)
+    if task.demo_b is None:
         ctrl = Controller(_CTX["gains"], rate, ControlMode.MRS, demo_a=demo_a, limits=_CTX["limits"])
     else:
-        demo_b = _demo_from_table(table_b, task.experiment, task.demo_b[2])
+        demo_b = _demo_from_table(table_b, task.demo_b, task.experiment)
         ctrl = Controller(_CTX["gains"], rate, ControlMode.ADAPTIVE, demo_a=demo_a, demo_b=demo_b,
                           limits=_CTX["limits"])
     if cyc:
@@ -174,7 +202,7 @@ def run_replay(task: ReplayTask, table_a: np.ndarray, table_b: np.ndarray | None
         cmd = _CTX["commands"][task.experiment]
         ref = {"reference_position_rad" if task.experiment == "position" else "reference_force_nm": cmd}
     res = run_direct(ctrl, _gripper(task.sample, task.seed, task.experiment, task.swaps), limits=_CTX["limits"],
-                     **ref)
+                     log_buffer=_log_buffer(ctrl.n_ticks), **ref)
     truth, measured = trial_rmse(res, task.experiment, task.method)
     log = res.log
     if cyc:   # "0.2 s after contact" is in free space here; the transition figures replace it
@@ -194,7 +222,7 @@ def run_replay(task: ReplayTask, table_a: np.ndarray, table_b: np.ndarray | None
         "cpu_s": time.process_time() - t0,
         **_stats_info(res),
     }
-    return task, info, (log if task.keep_log else None)
+    return task, info, (log.copy() if task.keep_log else None)   # the buffer is reused by the next trial
 
 
 def _estimate_errors(log: np.ndarray, rate_hz: float, damping_nms_per_rad: float) -> tuple[float | None, float | None]:
@@ -216,5 +244,5 @@ def warm_up(gains: GainsConfig, plant_cfg: MotorFile, samples: dict[str, Sample]
     name = next(iter(samples))
     d = run_demo(DemoTask("position", 0, 1, name, 1))[1]
     f = run_demo(DemoTask("force", 0, 1, name, 2))[1]
-    run_replay(ReplayTask("position", 0, 1, 1, name, "mrs-a", ("position", 0, 1), None, 3), d, None)
+    run_replay(ReplayTask("position", 0, 1, 1, name, "mrs-a", ("position", 0, 1), None, 3), d)
     run_replay(ReplayTask("force", 0, 1, 1, name, "proposed", ("force", 0, 1), ("force", 0, 1), 4), f, f)
