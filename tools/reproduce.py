@@ -44,6 +44,7 @@ from hil.argtypes import finite_float, int_range, output_dir, output_file
 from hil.errors import UsageError
 
 DEFAULT_RATES = "1000,2000,4000,10000"
+FIGURE_MODULES = ("hil.experiments.figures", "hil.experiments.tables")
 
 
 def add_subparser(subparsers: Any) -> None:
@@ -215,7 +216,8 @@ def run(args: argparse.Namespace) -> int:
             bar.update(task, completed=offset + done)
 
         bar.update(task, description=f"{args.rate_hz / 1000:g} kHz")
-        main = rp.run(main_plan, cb)
+        # the figures' modules are imported while the trials run (hil.experiments.reproduce.pool)
+        main = rp.run(main_plan, cb, prefetch=() if args.no_figures else FIGURE_MODULES)
         offset += main_plan.n_tasks
         swept = {main.rate_hz: main}
         for pl in sweep_plans:
@@ -226,7 +228,7 @@ def run(args: argparse.Namespace) -> int:
 
     json_path = args.json or out_dir / "results.json"
     write_results(json_path, main, sweep)
-    _write_outputs(main, sweep, out_dir, figures=not args.no_figures)
+    _write_outputs(main, sweep, out_dir, figures=not args.no_figures, jobs=main.timing["jobs"])
     _print(main, sweep, json_path, out_dir)
     return 0
 
@@ -319,7 +321,9 @@ def _trial_name(key: tuple) -> str:
     return f"trial_{e}_p{pn}_s{sn}_{m}"
 
 
-def _write_outputs(main, sweep, out_dir: Path, figures: bool) -> None:
+def _write_outputs(main, sweep, out_dir: Path, figures: bool, jobs: int = 1) -> None:
+    from functools import partial
+
     from hil.control.commands import paper_force_command, paper_position_command
     from hil.experiments.results import save_log
     from hil.experiments.tables import markdown_summary
@@ -335,14 +339,16 @@ def _write_outputs(main, sweep, out_dir: Path, figures: bool) -> None:
     from hil.experiments.cycles import commands as cycle_commands
     from hil.experiments.cycles import cycle_from_meta, quantity
     from hil.experiments.figures import cycle_figure, pattern_figure, rate_figure, trial_figure
+    from hil.experiments.parallel import run_calls
     from hil.experiments.patterns import CYCLE_EXPERIMENTS
 
+    calls = []   # independent figures, drawn side by side on the run's jobs
     for e in main.meta["experiments"]:
         fig_no = {"position": "fig6_", "force": "fig7_"}.get(e, "fig_")
         for basis in ("truth", "measured"):
-            pattern_figure(main, e, out_dir / f"{fig_no}{e}_{basis}.png", basis)
+            calls.append(partial(pattern_figure, main, e, out_dir / f"{fig_no}{e}_{basis}.png", basis))
     if sweep:
-        rate_figure(sweep, out_dir / "rate_sweep.png")
+        calls.append(partial(rate_figure, sweep, out_dir / "rate_sweep.png"))
     for key, log in main.logs.items():
         e, pn, sn, m = key
         rec = next(t for t in main.trials if (t.experiment, t.pattern, t.sample_number, t.method) == key)
@@ -352,12 +358,14 @@ def _write_outputs(main, sweep, out_dir: Path, figures: bool) -> None:
         if e in CYCLE_EXPERIMENTS:
             cyc = cycle_from_meta(main.meta.get("cycle"))
             ref = cycle_commands(e, main.rate_hz, len(log) / main.rate_hz, cyc)["reference"]
-            cycle_figure(log, out_dir / f"{_trial_name(key)}.png", experiment=quantity(e), title=title,
-                         reference=ref)
+            calls.append(partial(cycle_figure, log, out_dir / f"{_trial_name(key)}.png", experiment=quantity(e),
+                                 title=title, reference=ref))
             continue
         command = paper_position_command if e == "position" else paper_force_command
         ref = command(main.rate_hz, len(log) / main.rate_hz)
-        trial_figure(log, out_dir / f"{_trial_name(key)}.png", experiment=e, title=title, reference=ref)
+        calls.append(partial(trial_figure, log, out_dir / f"{_trial_name(key)}.png", experiment=e, title=title,
+                             reference=ref))
+    run_calls(calls, jobs)
 
 
 def _print(main, sweep, json_path: Path, out_dir: Path) -> None:

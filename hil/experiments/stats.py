@@ -20,7 +20,6 @@ from collections.abc import Sequence
 from dataclasses import asdict, dataclass
 
 import numpy as np
-from scipy import stats as sps
 
 TEST_NAME = "Welch's unequal-variance t-test, two-sided (scipy.stats.ttest_ind, equal_var=False)"
 
@@ -70,6 +69,10 @@ def compare(mrs: Sequence[float], proposed: Sequence[float]) -> Comparison:
         raise ValueError("both groups need at least one trial")
     t = dof = p = float("nan")
     if len(a) >= 2 and len(b) >= 2:
+        # imported here: scipy.stats takes about half a second to import, and the trial workers
+        # forked before the first summary never need it (hil.experiments.reproduce.pool prefetches it)
+        from scipy import stats as sps
+
         res = sps.ttest_ind(a, b, equal_var=False)
         t, p = float(res.statistic), float(res.pvalue)
         dof = float(res.df)

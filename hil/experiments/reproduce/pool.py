@@ -8,12 +8,18 @@ On a forked pool the demonstrations' tables (3.2 MB each at 10 kHz, 10 s) live i
 block of shared memory mapped before the fork: a worker writes its demonstration there
 and every replay reads it there, so no table is pickled through a pipe (a spawned pool
 sends them with the tasks).
+
+While a pool runs, this process has nothing to do but wait: it imports the modules
+its caller needs afterwards (``prefetch``: scipy.stats for the summary's t-test, the
+figures' matplotlib) in a thread, after the workers are forked, so they never load them.
 """
 
 from __future__ import annotations
 
+import importlib
 import mmap
 import multiprocessing
+import threading
 from collections.abc import Callable
 from concurrent.futures import FIRST_COMPLETED, Future, ProcessPoolExecutor, wait
 
@@ -45,12 +51,23 @@ def _shared_tables(p: Plan) -> dict[tuple[str, int, int], np.ndarray]:
     return out
 
 
-def execute(p: Plan, jobs: int, on_demo: DemoDone, on_replay: ReplayDone) -> None:
-    """Run every demonstration and replay of ``p`` on ``jobs`` processes (1: this one)."""
+def execute(p: Plan, jobs: int, on_demo: DemoDone, on_replay: ReplayDone, prefetch: tuple[str, ...] = ()) -> None:
+    """Run every demonstration and replay of ``p`` on ``jobs`` processes (1: this one).
+
+    ``prefetch``: modules to import in this process while a pool runs (module docstring).
+    """
     if jobs == 1:
         _serial(p, on_demo, on_replay)
     else:
-        _pooled(p, jobs, on_demo, on_replay)
+        _pooled(p, jobs, on_demo, on_replay, prefetch)
+
+
+def _import_all(modules: tuple[str, ...]) -> None:
+    for name in modules:
+        try:
+            importlib.import_module(name)
+        except ImportError:   # the caller's own import will report it where it is needed
+            pass
 
 
 def _serial(p: Plan, on_demo: DemoDone, on_replay: ReplayDone) -> None:
@@ -64,7 +81,7 @@ def _serial(p: Plan, on_demo: DemoDone, on_replay: ReplayDone) -> None:
         on_replay(*worker.run_replay(t, tables[t.demo_a], tables[t.demo_b] if t.demo_b else None))
 
 
-def _pooled(p: Plan, jobs: int, on_demo: DemoDone, on_replay: ReplayDone) -> None:
+def _pooled(p: Plan, jobs: int, on_demo: DemoDone, on_replay: ReplayDone, prefetch: tuple[str, ...]) -> None:
     # fork: workers inherit the compiled functions warmed up in this process (no second compile)
     # and the shared tables
     fork = "fork" in multiprocessing.get_all_start_methods()
@@ -75,6 +92,9 @@ def _pooled(p: Plan, jobs: int, on_demo: DemoDone, on_replay: ReplayDone) -> Non
     with ProcessPoolExecutor(max_workers=jobs, mp_context=ctx, initializer=worker.pool_init,
                              initargs=init_args(p, shared)) as pool:
         pending: dict[Future, str] = {pool.submit(worker.run_demo, d): "demo" for d in p.demos}
+        # a forked pool starts all its workers at the first submit: from here a thread is safe
+        loader = threading.Thread(target=_import_all, args=(prefetch,), name="prefetch", daemon=True)
+        loader.start()
         try:
             while pending:
                 finished, _ = wait(pending, return_when=FIRST_COMPLETED)
@@ -95,3 +115,5 @@ def _pooled(p: Plan, jobs: int, on_demo: DemoDone, on_replay: ReplayDone) -> Non
             for fut in pending:
                 fut.cancel()
             raise
+        finally:
+            loader.join()   # no thread left running when the caller forks again (figures)

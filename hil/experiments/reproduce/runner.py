@@ -17,8 +17,16 @@ from hil.experiments.results import Results
 ProgressFn = Callable[[int, int], None]
 
 
-def run(config: ReproduceConfig | Plan, progress: ProgressFn | None = None) -> Results:
-    """Run every planned trial (``config`` or an already made :func:`plan`); return the results."""
+# what the summary needs after the trials (hil.experiments.stats imports it on first use)
+SUMMARY_MODULES = ("scipy.stats",)
+
+
+def run(config: ReproduceConfig | Plan, progress: ProgressFn | None = None, prefetch: tuple[str, ...] = ()) -> Results:
+    """Run every planned trial (``config`` or an already made :func:`plan`); return the results.
+
+    ``prefetch``: modules the caller needs after the run (e.g. the figures'), imported
+    while the workers run (hil.experiments.reproduce.pool).
+    """
     p = config if isinstance(config, Plan) else plan(config)
     cfg = p.config
     jobs = cfg.jobs or os.cpu_count() or 1
@@ -47,7 +55,7 @@ def run(config: ReproduceConfig | Plan, progress: ProgressFn | None = None) -> R
 
     if progress:
         progress(0, total)
-    pool.execute(p, jobs, on_demo, on_replay)
+    pool.execute(p, jobs, on_demo, on_replay, prefetch=SUMMARY_MODULES + tuple(prefetch))
     return collect(p, jobs, time.perf_counter() - wall0, demo_info, replay_out, logs)
 
 
