@@ -121,16 +121,17 @@ def trial_rmse(result: TrialResult, experiment: str, method: str = "demo") -> tu
         true_x, meas_x, ref = result.log["true_position_rad"], result.log["x_fb_rad"], result.reference_position_rad
     else:
         true_x, meas_x, ref = result.log["true_force_nm"], result.log["f_fb_nm"], result.reference_force_nm
+    # force-cycle: the holds only (hil.experiments.cycles); else every tick (a slice, no copies)
     mask = _cycle_cmds(experiment).get("mask") if experiment in CYCLE_EXPERIMENTS else None
     if mask is None:
-        mask = np.ones(len(ref), dtype=bool)   # force-cycle: the holds only (hil.experiments.cycles)
+        mask = slice(None)
     if not result.failed:
         return rmse(true_x[mask], ref[mask]), rmse(meas_x[mask], ref[mask])
     n = max(result.stats.ticks_run - 1, 1)  # the tripping tick's command was never applied
     if method == "proposed":
         floor = float(np.sqrt(np.mean(np.asarray(ref)[mask] ** 2)))
         return max(rmse(true_x[mask], ref[mask]), floor), max(rmse(meas_x[mask], ref[mask]), floor)
-    m = mask[:n]
+    m = mask[:n] if isinstance(mask, np.ndarray) else mask
     return rmse(true_x[:n][m], ref[:n][m]), rmse(meas_x[:n][m], ref[:n][m])
 
 
