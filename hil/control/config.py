@@ -83,6 +83,10 @@ class EstimatorConfig(StrictModel):
     quad_ridge_rad: float = Field(0.03, gt=0, le=10)
     # prior on the window's D (the band's D, else 0): free where x' varies by more than this
     d_ridge_rad_s: float = Field(0.003, gt=0, le=1000)
+    # weighted fit: a sample weighs noise^2 / (noise^2 + u^2), u = Fc (1 - tanh(|x'_f| / doubt)),
+    # the Coulomb term's doubt where the filtered velocity's sign is unknown; doubt 0: unweighted
+    friction_doubt_rad_s: float = Field(1.0, ge=0, le=100)
+    force_noise_nm: float = Field(0.0005, gt=0, le=10)
 
     def contact_settings(self) -> dict:
         """The keyword settings of hil.estimation.contact.init_contact (contact method only)."""
@@ -93,7 +97,8 @@ class EstimatorConfig(StrictModel):
             "step_rel", "step_min_s",
             "separate_md",
             "highpass_hz",
-            "md_memory_s", "md_carry_s", "md_min_s", "md_every", "md_skip_s", "quad_ridge_rad", "d_ridge_rad_s")}
+            "md_memory_s", "md_carry_s", "md_min_s", "md_every", "md_skip_s", "quad_ridge_rad", "d_ridge_rad_s",
+            "friction_doubt_rad_s", "force_noise_nm")}
 
 
 class AdaptationConfig(StrictModel):

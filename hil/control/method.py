@@ -274,6 +274,8 @@ class Controller:
         contact = es.contact_settings()
         if contact:  # the contact method models the RFOB's own pseudo-differentiation (hil.estimation.contact)
             contact["rfob_inertia_kgm2"] = obs.nominal_inertia_kgm2 + obs.rfob_inertia_error_kgm2
+            contact["rfob_coulomb_nm"] = obs.rfob_coulomb_friction_nm
+            contact["rfob_smoothing_rad_s"] = obs.friction_smoothing_rad_s
         self.estimator = EstimatorBuffers(g, es.window_s, period_s, es.min_relative_pivot, es.method, **contact)
         ad = gains.adaptation
         self.alpha = make_alpha(

@@ -44,7 +44,7 @@ from hil.estimation.window import (
     STATUS_WARMING_UP,
     refresh_sums,
     solve_scaled_cholesky,
-    window_add,
+    window_add_scaled,
 )
 
 CONTACT_FIELDS = [
@@ -83,6 +83,14 @@ CONTACT_FIELDS = [
     ("step_sign", "i8"),
     ("steps", "i8"),             # restarts by the change detector
     ("rfob_j", "f8"),            # the RFOB's inertia (kg m^2): its pseudo-differentiation term
+    ("rfob_fc", "f8"),           # the RFOB's Coulomb friction (N m) and its smoothing (rad/s)
+    ("rfob_w", "f8"),
+    ("cq1", "f8"), ("cq2", "f8"),  # Q and Q^2 of the RFOB's Coulomb term
+    ("vq", "f8"), ("vq_prev", "f8"),  # the RFOB's pseudo-differentiated velocity, the last position
+    ("vq_started", "i8"),
+    ("inv_period", "f8"),
+    ("doubt_v", "f8"),           # weights: |x'_f| below which the Coulomb sign is in doubt (0: off) ...
+    ("noise2", "f8"),            # ... against this force noise floor, squared (N m)^2
     ("zq", "f8"),                # Q(s) applied to x''_f
     ("x3", "f8"), ("x4", "f8"), ("qy", "f8"), ("qp0", "f8"), ("qp1", "f8"),  # window sums of x^3, x^4, x^2 y, ..
 ]
@@ -97,7 +105,9 @@ def init_contact(r, method: str, period_s: float, *, contact_on_nm: float, conta
                  md_memory_s: float, md_carry_s: float, md_min_s: float, md_every: int, md_skip_s: float,
                  quad_ridge_rad: float, d_ridge_rad_s: float, onset_nm: float = 0.0,
                  step_nm: float = 0.0, step_rel: float = 0.0, step_s: float = 0.002, step_min_s: float = 0.01,
-                 rfob_inertia_kgm2: float = 0.0) -> None:
+                 rfob_inertia_kgm2: float = 0.0, rfob_coulomb_nm: float = 0.0,
+                 rfob_smoothing_rad_s: float = 0.01, friction_doubt_rad_s: float = 0.0,
+                 force_noise_nm: float = 0.001) -> None:
     """Write the contact settings into the estimator record ``r`` (one row)."""
     r["method"] = METHODS[method]
     r["contact_on_nm"] = contact_on_nm
@@ -120,6 +130,11 @@ def init_contact(r, method: str, period_s: float, *, contact_on_nm: float, conta
     r["step_ticks"] = max(1, int(round(step_s / period_s))) if step_nm > 0 else 0
     r["step_min"] = int(round(step_min_s / period_s))
     r["rfob_j"] = rfob_inertia_kgm2
+    r["rfob_fc"] = rfob_coulomb_nm
+    r["inv_period"] = 1.0 / period_s
+    r["doubt_v"] = friction_doubt_rad_s
+    r["noise2"] = force_noise_nm ** 2
+    r["rfob_w"] = rfob_smoothing_rad_s
 
 
 @njit(cache=True)
@@ -218,13 +233,20 @@ def discount_band(r):
 
 
 @njit(cache=True)
-def _extra_sums(r, p0, p1, p2, y, sign):
+def _extra_sums(r, p0, p1, p2, y, weight):
     q = p2 * p2
-    r.x3 += sign * q * p2
-    r.x4 += sign * q * q
-    r.qy += sign * q * y
-    r.qp0 += sign * q * p0
-    r.qp1 += sign * q * p1
+    r.x3 += weight * q * p2
+    r.x4 += weight * q * q
+    r.qy += weight * q * y
+    r.qp0 += weight * q * p0
+    r.qp1 += weight * q * p1
+
+
+@njit(cache=True)
+def _extra_row(r, ring, i, sign):
+    """The extra sums of ring row i, which holds sqrt(w) times the sample (column 3: sqrt(w))."""
+    s = ring[i, 3]
+    _extra_sums(r, ring[i, 0] / s, ring[i, 1] / s, ring[i, 2] / s, ring[i, 4] / s, sign * s * s)
 
 
 @njit(cache=True)
@@ -239,7 +261,7 @@ def _onset_samples(r, ring):
         i = r.idx - 1 - k
         if i < 0:
             i += n
-        if not (ring[i, 4] > r.onset_nm):
+        if not (ring[i, 4] > r.onset_nm * ring[i, 3]):  # the force, unscaled
             break
         k += 1
     return k
@@ -274,7 +296,7 @@ def _restart(r, ring, normal, rhs, keep):
     refresh_sums(ring, keep, normal, rhs)
     r.x3 = r.x4 = r.qy = r.qp0 = r.qp1 = 0.0
     for i in range(keep):
-        _extra_sums(r, ring[i, 0], ring[i, 1], ring[i, 2], ring[i, 4], 1.0)
+        _extra_row(r, ring, i, 1.0)
     r.restarts += 1
     r.restarted = 1
 
@@ -295,11 +317,11 @@ def _refresh_live(r, ring, normal, rhs):
             rhs[a] += pa * ring[i, 4]
             for b in range(4):
                 normal[a, b] += pa * ring[i, b]
-        _extra_sums(r, ring[i, 0], ring[i, 1], ring[i, 2], ring[i, 4], 1.0)
+        _extra_row(r, ring, i, 1.0)
 
 
 @njit(cache=True)
-def contact_step(r, ring, normal, rhs, work, p0, p1, p2, y, force_nm):
+def contact_step(r, ring, normal, rhs, work, p0, p1, p2, y, force_nm, position_rad):
     """The ``contact`` method, one filtered sample; returns the status (impedance's codes)."""
     r.restarted = 0
     # The RFOB differentiates a pseudo-differentiated velocity (s Q x), so its output is not
@@ -307,6 +329,21 @@ def contact_step(r, ring, normal, rhs, work, p0, p1, p2, y, force_nm):
     # (jerk ~3e5 rad/s^3) that is 5% of the force; M, fixed here, cannot absorb it. Subtract it.
     r.zq = r.a * r.zq + (1.0 - r.a) * p0
     y = y - r.rfob_j * (p0 - r.zq)
+    # The RFOB subtracts Coulomb friction on its pseudo-differentiated velocity, which lags the
+    # finger by 1/g: where the finger stops and turns, the sign is wrong for a few ms, a pulse of
+    # 2 Fc that the window fits as damping (hil.experiments.error_budget). Put that term back and
+    # subtract the same law on the window's own x'_f instead, whose sign switches in step with
+    # the filtered force's.
+    if r.rfob_fc > 0.0:
+        a = r.a
+        if r.vq_started == 0:
+            r.vq_prev = position_rad
+            r.vq_started = 1
+        r.vq = a * r.vq + (1.0 - a) * (position_rad - r.vq_prev) * r.inv_period
+        r.vq_prev = position_rad
+        r.cq1 = a * r.cq1 + (1.0 - a) * r.rfob_fc * math.tanh(r.vq / r.rfob_w)
+        r.cq2 = a * r.cq2 + (1.0 - a) * r.cq1
+        y = y + r.cq2 - r.rfob_fc * math.tanh(p1 / r.rfob_w)
     if detect_contact(r, force_nm):
         _restart(r, ring, normal, rhs, _onset_samples(r, ring) if r.in_contact == 1 else 0)
         r.step_run = 0
@@ -331,9 +368,17 @@ def contact_step(r, ring, normal, rhs, work, p0, p1, p2, y, force_nm):
         band_update(r, p0, p1, p2, y)
     if r.count >= r.n_window:  # the sample leaving the window leaves the extra sums too
         i = r.idx
-        _extra_sums(r, ring[i, 0], ring[i, 1], ring[i, 2], ring[i, 4], -1.0)
-    _extra_sums(r, p0, p1, p2, y, 1.0)
-    window_add(r, ring, normal, rhs, p0, p1, p2, y)
+        _extra_row(r, ring, i, -1.0)
+    # weighted least squares: where |x'_f| is too small for its sign to be known, the Coulomb
+    # term (a step of 2 Fc between the signs) may be wrong by up to Fc; such samples weigh as a
+    # force noise of that size against the floor (hil.experiments.error_budget)
+    w = 1.0
+    if r.doubt_v > 0.0:
+        u = r.rfob_fc * (1.0 - math.tanh(abs(p1) / r.doubt_v))
+        w = r.noise2 / (r.noise2 + u * u)
+    _extra_sums(r, p0, p1, p2, y, w)
+    sw = math.sqrt(w)
+    window_add_scaled(r, ring, normal, rhs, sw * p0, sw * p1, sw * p2, sw, sw * y)
     if r.since_refresh == 0:  # window_add recomputed its sums: redo them, and the extra ones, exactly
         _refresh_live(r, ring, normal, rhs)
     if r.count < r.min_samples:

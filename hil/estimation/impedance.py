@@ -115,7 +115,7 @@ def estimator_step(e, ring, normal, rhs, work, position_rad, force_nm):
     p2 = r.y2  # x_f
     y = r.ff
     if r.method == METHOD_CONTACT:
-        return contact_step(r, ring, normal, rhs, work, p0, p1, p2, y, force_nm)
+        return contact_step(r, ring, normal, rhs, work, p0, p1, p2, y, force_nm, position_rad)
     window_add(r, ring, normal, rhs, p0, p1, p2, y)
     if r.count < r.n_window:
         r.status = STATUS_WARMING_UP

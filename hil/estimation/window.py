@@ -74,7 +74,13 @@ def solve_scaled_cholesky(normal, rhs, work, min_pivot, out):
 @njit(cache=True)
 def window_add(r, ring, normal, rhs, p0, p1, p2, y):
     """Add one filtered sample to the sliding window's running sums (dropping the oldest)."""
-    p3 = 1.0
+    window_add_scaled(r, ring, normal, rhs, p0, p1, p2, 1.0, y)
+
+
+@njit(cache=True)
+def window_add_scaled(r, ring, normal, rhs, p0, p1, p2, p3, y):
+    """:func:`window_add` of a sample scaled by sqrt(weight) = p3, its constant column: the
+    sums are then those of weighted least squares (hil.estimation.contact)."""
     n = r.n_window
     idx = r.idx
     if r.count >= n:  # remove the sample leaving the window

@@ -1,0 +1,113 @@
+"""Where the contact estimator's K error in a force cycle comes from (docs/control.md,
+"Force cycles: K follows D").
+
+Replays a force-cycle demonstration by MRS on one sample (the trial of
+``python -m hil.experiments.reconvergence --cycles force``), then refits the contact
+method's model offline, f = D x' + K u + C u^2 + H with u = x_f - x_f(now), over each
+contact from its true onset to a few instants after it, with three forces:
+
+- ``rfob``: what the estimator fits, Q f_rfob less the RFOB's J (1 - Q) x''_f term;
+- ``aligned``: the same with the torque the amplifier applied (one period later than
+  the RFOB assumes: the observer is linear in the torque, so this is exact);
+- ``true``: the plant's contact force through the same Q(s)^2.
+
+Each is fitted with D free and with D fixed at the sample's true damping. Printed: the K
+error against the true tangent and the fitted D.
+
+Run: .venv/bin/python -m hil.experiments.error_budget [--sample balloons] [--contact 2]
+     [--at-ms 25,35,45,55]
+"""
+
+from __future__ import annotations
+
+import argparse
+import math
+
+import numpy as np
+
+from hil.control.config import load_gains, with_estimator
+from hil.experiments import cycles
+from hil.experiments.reconvergence import cycle_replay_log
+from hil.sim.samples import load_samples
+
+RATE_HZ = 10_000.0
+
+
+def lowpass(u: np.ndarray, a: float) -> np.ndarray:
+    """Q(s) as the estimator discretizes it: y_k = a y_(k-1) + (1 - a) u_k, from y = u_0."""
+    y = np.empty_like(u)
+    s = u[0]
+    for i, v in enumerate(u):
+        s = a * s + (1.0 - a) * v
+        y[i] = s
+    return y
+
+
+def budget(sample: str, contact: int, at_ms: list[float]) -> list[dict]:
+    gains = with_estimator(load_gains(), "contact")
+    obs = gains.observer
+    g = obs.dob_cutoff_rad_s
+    a = math.exp(-g / RATE_HZ)
+    j_rfob = obs.nominal_inertia_kgm2 + obs.rfob_inertia_error_kgm2
+    log = cycle_replay_log(gains, sample, "force", RATE_HZ)
+    x = log["x_meas_rad"]
+    y1 = lowpass(x, a)
+    y2 = lowpass(y1, a)
+    p0, p1, p2 = g * g * (x - 2.0 * y1 + y2), g * (y1 - y2), y2
+    rfob_term = j_rfob * (p0 - lowpass(p0, a))
+    tau = log["tau_ref_nm"]
+    # the RFOB used tau_prev; the plant moved under the one before it: less Q (tau_prev - tau_prev2)
+    dtau = np.concatenate([[0.0], np.diff(np.concatenate([[0.0], tau]))[:-1]])
+    forces = {
+        "rfob": lowpass(log["f_rfob_nm"], a) - rfob_term,
+        "aligned": lowpass(log["f_rfob_nm"] - lowpass(dtau, a), a) - rfob_term,
+        "true": lowpass(lowpass(log["true_force_nm"], a), a),
+    }
+    d_true = load_samples()[sample].damping_nms_per_rad
+    ev = [e for e in cycles.events(log, RATE_HZ) if e[2] == "contact"]
+    if not 0 <= contact < len(ev):
+        raise SystemExit(f"error: sample {sample!r} has {len(ev)} contacts in the replay, not {contact + 1}")
+    i0 = ev[contact][0]
+    out = []
+    for t_ms in at_ms:
+        i = i0 + int(round(t_ms * RATE_HZ / 1000.0))
+        k_true = float(log["true_stiffness_nm_per_rad"][i])
+        sl = slice(i0 + 20, i + 1)  # from 2 ms after the onset, as the detector's window roughly is
+        u = p2[sl] - p2[i]
+        row = {"t_ms": t_ms, "k_true": k_true, "v_rad_s": float(log["true_velocity_rad_s"][i]),
+               "k_online": float(log["est_k"][i]), "fits": {}}
+        for name, f in forces.items():
+            free, *_ = np.linalg.lstsq(np.column_stack([p1[sl], u, u * u, np.ones_like(u)]), f[sl], rcond=None)
+            fixed, *_ = np.linalg.lstsq(np.column_stack([u, u * u, np.ones_like(u)]), f[sl] - d_true * p1[sl],
+                                        rcond=None)
+            row["fits"][name] = {"d": float(free[0]), "k_err": float(free[1] / k_true - 1.0),
+                                 "k_err_d_true": float(fixed[0] / k_true - 1.0)}
+        out.append(row)
+    return out
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("--sample", default="balloons", choices=sorted(load_samples()))
+    ap.add_argument("--contact", type=int, default=2, help="which contact of the replay (0 = the first)")
+    ap.add_argument("--at-ms", default="10,25,35,45,55", help="instants after the onset, comma-separated")
+    a = ap.parse_args()
+    try:
+        at_ms = [float(t) for t in a.at_ms.split(",")]
+    except ValueError:
+        raise SystemExit(f"error: --at-ms {a.at_ms!r}: comma-separated milliseconds") from None
+    if any(not (0.0 < t <= 250.0) for t in at_ms):
+        raise SystemExit("error: --at-ms: each instant must be in (0, 250] ms")
+    d_true = load_samples()[a.sample].damping_nms_per_rad
+    print(f"{a.sample}, contact {a.contact}: true D {d_true:.4f} N m s/rad")
+    print("| after onset | x' (rad/s) | K online | force | D free: K err, D | D fixed at truth: K err |")
+    print("| --- | --- | --- | --- | --- | --- |")
+    for r in budget(a.sample, a.contact, at_ms):
+        for name, f in r["fits"].items():
+            k_online = 100 * (r["k_online"] / r["k_true"] - 1)
+            print(f"| {r['t_ms']:g} ms | {r['v_rad_s']:.2f} | {k_online:+.1f}% | {name} | "
+                  f"{100 * f['k_err']:+.1f}%, {f['d']:.4f} | {100 * f['k_err_d_true']:+.1f}% |")
+
+
+if __name__ == "__main__":
+    main()

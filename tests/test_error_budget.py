@@ -1,0 +1,37 @@
+"""hil.experiments.error_budget: in the balloons' fast closing of a force cycle the contact
+model fitted to the plant's true force finds K, and the RFOB force as the estimator sees it
+does not (docs/control.md, "Force cycles: K follows D")."""
+
+from __future__ import annotations
+
+import subprocess
+import sys
+
+import pytest
+
+from hil.experiments.error_budget import budget
+
+
+@pytest.mark.timeout(300)
+def test_the_true_force_finds_k_in_the_fast_closing_and_the_rfob_force_does_not():
+    (row,) = budget("balloons", 2, [45.0])
+    assert row["v_rad_s"] > 5.0                        # measured 13.9 rad/s: the fast closing
+    fits = row["fits"]
+    assert abs(fits["true"]["k_err"]) < 0.08           # measured -3.5%
+    assert abs(fits["true"]["d"] / 0.004 - 1) < 0.15   # measured 0.0042 against the true 0.004
+    assert fits["rfob"]["k_err"] < -0.15               # measured -26%
+    assert fits["rfob"]["d"] > 0.0047                  # measured 0.0054: D too high takes force from K
+    # aligning the torque to the one the amplifier applied recovers little (measured -24.4%)
+    assert fits["aligned"]["k_err"] < -0.15
+
+
+@pytest.mark.parametrize("args, message", [
+    (["--at-ms", "abc"], "error: --at-ms 'abc': comma-separated milliseconds"),
+    (["--at-ms", "0"], "error: --at-ms: each instant must be in (0, 250] ms"),
+    (["--contact", "99"], "error: sample 'balloons' has 5 contacts in the replay, not 100"),
+])
+def test_bad_options_end_in_one_line(args, message):
+    p = subprocess.run([sys.executable, "-m", "hil.experiments.error_budget", *args], capture_output=True, text=True,
+                       timeout=300)
+    assert p.returncode != 0
+    assert p.stderr.strip().splitlines()[-1] == message
