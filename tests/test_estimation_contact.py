@@ -104,8 +104,8 @@ def test_controller_reports_contact_flag_and_restarts_in_the_output_record():
     assert np.count_nonzero(det != true) < 4 * 0.01 * rate
 
 
-def _reconvergence_ms(method: str, sample: str, cycle: str) -> np.ndarray:
-    g = with_estimator(load_gains(), method)
+def _reconvergence_ms(method: str, sample: str, cycle: str, **settings) -> np.ndarray:
+    g = with_estimator(load_gains(), method, **settings)
     rc = reconvergence_s(cycle_replay_log(g, sample, cycle), RATE_HZ)
     assert all(settled for _, settled in rc)
     return np.array([t for t, _ in rc]) * 1e3
@@ -127,13 +127,15 @@ def test_position_cycle_reconverges_within_20_ms_median_40_ms_worst(sample):
 
 @pytest.mark.slow
 @pytest.mark.timeout(900)
-@pytest.mark.parametrize("sample", ["sponges", "vinyl_balls", "soft_springs"])
+@pytest.mark.parametrize("sample", [s for s in load_samples() if s != "wood_blocks"])
 def test_force_cycle_reconverges_within_20_ms_median_40_ms_worst_on_the_samples_that_meet_it(sample):
     """MRS replay of a force-cycle (FORCE_HANDOVER) demonstration: the samples on which the issue's
-    targets are met. Measured (python -m hil.experiments.reconvergence --cycles force): sponges
-    14.2 / 18.5 ms (26.1 / 45.9 ms before the window kept the samples since onset_nm), vinyl balls
-    9.3 / 9.4 ms, soft springs 10.0 / 33.3 ms. Balloons, puffs and the three stiff samples miss
-    the 40 ms worst (docs/control.md)."""
+    targets are met. Measured (python -m hil.experiments.reconvergence --cycles force), median /
+    worst: balloons 14.2 / 19.7 ms, puffs 17.4 / 18.5, sponges 14.2 / 18.1, vinyl balls 10.5 / 10.6,
+    soft springs 11.6 / 12.3, hard springs 11.2 / 12.1, erasers 10.4 / 11.7. Before the Coulomb term
+    was taken on the window's own x'_f and the samples near standstill weighted down, balloons
+    took 51.7 / 54.6 ms, puffs 18.8 / 49.0, hard springs 10.4 / 43.8, erasers 9.6 / 40.9 ms. Wood
+    blocks (35.2 / 41.4 ms) still miss (docs/control.md)."""
     t_ms = _reconvergence_ms("contact", sample, "force")
     assert len(t_ms) == 5
     assert np.median(t_ms) <= 20.0
@@ -142,17 +144,25 @@ def test_force_cycle_reconverges_within_20_ms_median_40_ms_worst_on_the_samples_
 
 @pytest.mark.slow
 @pytest.mark.timeout(900)
+def test_the_weights_near_standstill_are_what_brings_the_balloons_force_cycle_under_20_ms():
+    """The same replay with the weights off (friction_doubt_rad_s = 0; the Coulomb term still on
+    x'_f): the balloons' estimate is again about 12% low through the fast closing after the
+    hand-over's standstill (measured median 52.1 ms, worst 52.5 ms)."""
+    t_ms = _reconvergence_ms("contact", "balloons", "force", friction_doubt_rad_s=0.0)
+    assert np.median(t_ms) >= 40.0
+
+
+@pytest.mark.slow
+@pytest.mark.timeout(900)
 def test_paper_window_takes_about_100_ms_and_contact_beats_it_in_force_cycles():
     """The baseline's figure (paper window: median 90 ms on position cycles of hard springs,
     140 ms on force cycles of balloons) and the force cycle, where the contact estimator is
-    faster than the paper's but misses 20 ms on balloons (measured median 51.7 ms: the estimate
-    is about 12% low through the fast closing after the hand-over's standstill) and reaches it on
-    puffs (18.8 ms median; 49 ms worst)."""
+    faster than the paper's (balloons: measured 139.8 ms against 14.2 ms median; puffs 17.4 ms)."""
     assert 70.0 <= np.median(_reconvergence_ms("paper", "hard_springs", "position")) <= 130.0
     paper = np.median(_reconvergence_ms("paper", "balloons", "force"))
     contact = np.median(_reconvergence_ms("contact", "balloons", "force"))
     assert paper >= 100.0
-    assert contact <= 0.6 * paper
+    assert contact <= 0.2 * paper
     assert np.median(_reconvergence_ms("contact", "puffs", "force")) <= 20.0
 
 

@@ -116,6 +116,13 @@ MUTANTS: tuple[Mutant, ...] = (
            EQUATIONS, "the force needs the same Q(s) as the position"),
     Mutant("contact-window-not-restarted", EST_CONTACT, "    r.count = keep\n", "    r.count = r.count\n",
            CONTACT_TESTS, "the contact estimator must drop the free-space samples at a touch"),
+    Mutant("contact-coulomb-not-on-window-velocity", EST_CONTACT,
+           "y = y + r.cq2 - r.rfob_fc * math.tanh(p1 / r.rfob_w)", "y = y",
+           CONTACT_TESTS,
+           "the RFOB's lagging Coulomb sign: hard springs' and erasers' worst force-cycle grasps"),
+    Mutant("contact-weights-off", EST_CONTACT, "w = r.noise2 / (r.noise2 + u * u)", "w = 1.0",
+           CONTACT_TESTS,
+           "samples near standstill weighted down: the balloons' fast closing"),
     # --- observers, eqs. (2)-(3)
     Mutant("observer-output-sign", OBS, "r.out_nm = r.state - jgv", "r.out_nm = r.state + jgv", UNITS,
            "DOB/RFOB estimate", ci=True),
