@@ -15,6 +15,7 @@ and the simulated amplifier on stderr; quiet by default: warnings only) and
 from __future__ import annotations
 
 import argparse
+import gc
 import importlib
 import logging
 import os
@@ -139,9 +140,17 @@ def build_parser() -> argparse.ArgumentParser:
     return parser
 
 
-def main(argv: list[str] | None = None) -> int:
-    from hil.errors import HilError
+# Commands whose process ends right after main(): the interpreter's exit would garbage-collect
+# their whole object graph (numba's compiled functions and llvmlite handles, scipy, matplotlib):
+# measured 0.5-0.8 s at the end of a 10 s `hil reproduce`, 0.05 s with the objects frozen
+# (gc.freeze: no final collection of them; atexit handlers, flushing and closing still run, and
+# the command has written and closed every output by then). Only when main() is the program
+# (argv from sys.argv), never inside a caller's process such as a test session.
+QUICK_EXIT_COMMANDS = frozenset({"reproduce"})
 
+
+def main(argv: list[str] | None = None) -> int:
+    is_program = argv is None
     argv = list(sys.argv[1:] if argv is None else argv)
     argv, opts = split_global_options(argv)
     if opts["version"]:
@@ -161,6 +170,16 @@ def main(argv: list[str] | None = None) -> int:
     if not getattr(args, "func", None):
         parser.print_help()
         return 2
+    try:
+        return _run(args, debug)
+    finally:
+        if is_program and args.command in QUICK_EXIT_COMMANDS:
+            gc.freeze()
+
+
+def _run(args: argparse.Namespace, debug: bool) -> int:
+    from hil.errors import HilError
+
     try:
         return int(args.func(args) or 0)
     except HilError as exc:
