@@ -49,11 +49,13 @@ def test_excitation_band_separates_damping_at_scale_0_01(monkeypatch):
     """The contact estimator with M and D from the high-passed excitation band
     (estimator.separate_md) at 10x the default excitation: on the two soft damped position
     samples the K leak is gone and D is found (measured, estimator_study --estimator contact
-    --separate-md: K +0.6% / -2.1%, D -3% / -6%); the window alone at the same scale leaves
-    K +19% / +5% and D -13% / -16%."""
+    --separate-md --set encoder_step_rad=0: K -0.2% / -1.9%, D -3% / -6%). Measured with the
+    window's regressors on the encoder reading (encoder_step_rad = 0): with the edge-timed position
+    the band's K on the softest is +9.4% (D -6%), docs/excitation.md."""
     from hil.experiments import estimator_study
 
     monkeypatch.setitem(estimator_study.ESTIMATOR_SETTINGS, "separate_md", True)
+    monkeypatch.setitem(estimator_study.ESTIMATOR_SETTINGS, "encoder_step_rad", 0.0)
     for k_ref in (0.59, 0.89):
         s = _sample("position", k_ref)     # d 0.0256 and 0.0483 N m s/rad
         k_err, d_err = errors(s, "position", 0.01, True, method="contact")

@@ -261,10 +261,22 @@ def test_blended_commands_are_eqs_10_and_13_with_each_ticks_alpha():
     log = run_direct(ctrl, make_gripper("sponges", RATE, seed=0)).log
     alpha = log["alpha_a"]
     assert np.ptp(alpha) > 0.1 and np.mean(np.abs(alpha - 1.0) > 0.05) > 0.5  # a real blend
-    np.testing.assert_allclose(log["x_cmd_rad"], alpha * demo_a.position_rad + (1 - alpha) * demo_b.position_rad,
-                               rtol=1e-12, atol=1e-15)
+    x_blend = alpha * demo_a.position_rad + (1 - alpha) * demo_b.position_rad
     f_blend = alpha * demo_a.force_nm + (1 - alpha) * demo_b.force_nm
-    np.testing.assert_allclose(log["f_cmd_nm"], f_blend, rtol=1e-12, atol=1e-15)
+    # where the paper's alpha jumps (its singularity) the command stage's rate limits (configs/safety.toml)
+    # hold the commands back: there a command moves by exactly its limit, elsewhere it is eqs. (10), (13)
+    from hil.safety.config import LimitsConfig
+
+    lim = LimitsConfig()
+    for name, blend, rate in (("x_cmd_rad", x_blend, lim.position_rate_limit_rad_s),
+                              ("f_cmd_nm", f_blend, lim.force_rate_limit_nm_s)):
+        step = rate / RATE
+        cmd = log[name]
+        held = np.zeros(len(cmd), bool)
+        held[1:] = np.abs(blend[1:] - cmd[:-1]) > step * (1 + 1e-9)
+        assert held.mean() < 0.001                        # measured: 4 / 6 of 20000 ticks
+        np.testing.assert_allclose(np.abs(np.diff(cmd))[held[1:]], step, rtol=1e-9)
+        np.testing.assert_allclose(cmd[~held], blend[~held], rtol=1e-12, atol=1e-15)
 
 
 def test_excitation_is_what_identifies_the_damping():

@@ -89,6 +89,10 @@ CONTACT_FIELDS = [
     ("vq", "f8"), ("vq_prev", "f8"),  # the RFOB's pseudo-differentiated velocity, the last position
     ("vq_started", "i8"),
     ("inv_period", "f8"),
+    ("enc_step", "f8"),          # encoder step (rad): the regressors' position is edge-timed; 0: off
+    ("er_started", "i8"), ("er_k", "i8"), ("er_tick", "i8"), ("er_dir", "i8"),
+    ("er_last", "f8"), ("er_edge", "f8"), ("er_v", "f8"),
+    ("z1", "f8"), ("z2", "f8"),  # the Q(s)^2 cascade of the edge-timed position
     ("doubt_v", "f8"),           # weights: |x'_f| below which the Coulomb sign is in doubt (0: off) ...
     ("noise2", "f8"),            # ... against this force noise floor, squared (N m)^2
     ("zq", "f8"),                # Q(s) applied to x''_f
@@ -107,7 +111,7 @@ def init_contact(r, method: str, period_s: float, *, contact_on_nm: float, conta
                  step_nm: float = 0.0, step_rel: float = 0.0, step_s: float = 0.002, step_min_s: float = 0.01,
                  rfob_inertia_kgm2: float = 0.0, rfob_coulomb_nm: float = 0.0,
                  rfob_smoothing_rad_s: float = 0.01, friction_doubt_rad_s: float = 0.0,
-                 force_noise_nm: float = 0.001) -> None:
+                 force_noise_nm: float = 0.001, encoder_step_rad: float = 0.0) -> None:
     """Write the contact settings into the estimator record ``r`` (one row)."""
     r["method"] = METHODS[method]
     r["contact_on_nm"] = contact_on_nm
@@ -133,6 +137,7 @@ def init_contact(r, method: str, period_s: float, *, contact_on_nm: float, conta
     r["rfob_fc"] = rfob_coulomb_nm
     r["inv_period"] = 1.0 / period_s
     r["doubt_v"] = friction_doubt_rad_s
+    r["enc_step"] = encoder_step_rad
     r["noise2"] = force_noise_nm ** 2
     r["rfob_w"] = rfob_smoothing_rad_s
 
@@ -321,6 +326,42 @@ def _refresh_live(r, ring, normal, rhs):
 
 
 @njit(cache=True)
+def edge_timed_position(r, x):
+    """The finger's position from an encoder reading x (a multiple of the step): at the tick the
+    reading changes, the finger is at the boundary it crossed (the new reading moving up, the old
+    one moving down); between changes it moves on at the last edge-to-edge velocity (none after a
+    reversal), kept inside the reading's cell [x, x + step]. Over slow motion this is 3-4 times
+    closer to the finger than the reading (hil.experiments.error_budget)."""
+    if r.er_started == 0:
+        r.er_started = 1
+        r.er_last = x
+        r.er_edge = x
+        r.er_k = 0
+        r.er_tick = 0
+        r.er_dir = 0
+        r.er_v = 0.0
+    else:
+        r.er_k += 1
+    if x != r.er_last:
+        d = 1 if x > r.er_last else -1
+        b = x if d > 0 else r.er_last
+        if d == r.er_dir:
+            r.er_v = (b - r.er_edge) * r.inv_period / (r.er_k - r.er_tick)
+        else:
+            r.er_v = 0.0
+        r.er_edge = b
+        r.er_tick = r.er_k
+        r.er_dir = d
+        r.er_last = x
+    xr = r.er_edge + r.er_v * (r.er_k - r.er_tick) / r.inv_period
+    if xr < x:
+        return x
+    if xr > x + r.enc_step:
+        return x + r.enc_step
+    return xr
+
+
+@njit(cache=True)
 def contact_step(r, ring, normal, rhs, work, p0, p1, p2, y, force_nm, position_rad):
     """The ``contact`` method, one filtered sample; returns the status (impedance's codes)."""
     r.restarted = 0
@@ -344,6 +385,17 @@ def contact_step(r, ring, normal, rhs, work, p0, p1, p2, y, force_nm, position_r
         r.cq1 = a * r.cq1 + (1.0 - a) * r.rfob_fc * math.tanh(r.vq / r.rfob_w)
         r.cq2 = a * r.cq2 + (1.0 - a) * r.cq1
         y = y + r.cq2 - r.rfob_fc * math.tanh(p1 / r.rfob_w)
+    if r.enc_step > 0.0:
+        # the regressors from the edge-timed position: the encoder's steps in x'_f and x_f dilute
+        # D toward zero and bias K (errors in the variables). The corrections above stay on the
+        # reading: they undo what the RFOB computed from it.
+        xr = edge_timed_position(r, position_rad)
+        a = r.a
+        r.z1 = a * r.z1 + (1.0 - a) * xr
+        r.z2 = a * r.z2 + (1.0 - a) * r.z1
+        p0 = r.g * r.g * (xr - 2.0 * r.z1 + r.z2)
+        p1 = r.g * (r.z1 - r.z2)
+        p2 = r.z2
     if detect_contact(r, force_nm):
         _restart(r, ring, normal, rhs, _onset_samples(r, ring) if r.in_contact == 1 else 0)
         r.step_run = 0

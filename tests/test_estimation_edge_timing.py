@@ -1,0 +1,64 @@
+"""The contact estimator's edge-timed position (hil.estimation.contact.edge_timed_position):
+between encoder edges the finger moves on at the edge-to-edge velocity, inside the reading's
+cell. Measured on a slow, noisy press: 3-4 times closer to the finger than the reading."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+from numba import njit
+
+from hil.control.config import load_gains
+from hil.estimation.contact import edge_timed_position
+from hil.estimation.impedance import EstimatorBuffers
+from hil.sim.plant import load_plant_config
+
+RATE_HZ = 10_000.0
+STEP_RAD = load_plant_config().motor.joint_rad_per_count
+
+
+@njit
+def _run(rec, readings, out):
+    for i in range(readings.shape[0]):
+        out[i] = edge_timed_position(rec[0], readings[i])
+
+
+def _refined(x_true: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    es = load_gains().estimator.model_copy(update={"method": "contact"})
+    buf = EstimatorBuffers(800.0, 0.1, 1 / RATE_HZ, 1e-9, "contact", **es.contact_settings())
+    readings = np.floor(x_true / STEP_RAD) * STEP_RAD      # the simulated encoder's quantization
+    out = np.zeros_like(x_true)
+    _run(buf.rec, readings, out)
+    return readings, out
+
+
+def test_the_configured_step_is_the_motor_files():
+    assert math.isclose(load_gains().estimator.encoder_step_rad, STEP_RAD, rel_tol=1e-4)
+
+
+def test_a_slow_press_is_tracked_closer_than_the_reading_and_never_leaves_its_cell():
+    t = np.arange(20_000) / RATE_HZ
+    # 0.02 rad/s (one step every 15 ms) plus a 3 Hz wobble: the slow motion of a hold
+    x = 0.02 * t + 0.001 * np.sin(2 * math.pi * 3 * t) + 0.3 * STEP_RAD
+    readings, refined = _refined(x)
+    err_reading = np.sqrt(np.mean((readings - x)[1000:] ** 2))
+    err_refined = np.sqrt(np.mean((refined - x)[1000:] ** 2))
+    assert err_refined < err_reading / 2.5              # measured about 1/3.5
+    assert np.all(refined >= readings) and np.all(refined <= readings + STEP_RAD)
+
+
+def test_at_a_reversal_the_estimate_stops_and_on_an_edge_it_is_on_the_crossed_boundary():
+    x = np.concatenate([np.linspace(0.0, 10.5 * STEP_RAD, 2000), np.linspace(10.5 * STEP_RAD, 2.2 * STEP_RAD, 2000)])
+    readings, refined = _refined(x)
+    edges = np.flatnonzero(np.diff(readings)) + 1
+    for i in edges:
+        up = readings[i] > readings[i - 1]
+        boundary = readings[i] if up else readings[i - 1]
+        assert abs(refined[i] - boundary) < 1e-12 * 1e3  # on the boundary (float rounding of c x step)
+    # the first edge after the turn (at tick 2000) starts from rest: the estimate holds there
+    # until the next edge gives the new velocity
+    down = [i for i in edges if i > 2000]
+    assert np.ptp(refined[down[0]:down[1]]) < 1e-12
+    assert refined[down[1] + 5] < refined[down[1]]    # then it moves on, downward
+    assert np.all(refined <= readings + STEP_RAD)
