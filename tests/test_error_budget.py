@@ -25,13 +25,25 @@ def test_the_true_force_finds_k_in_the_fast_closing_and_the_rfob_force_does_not(
     assert fits["aligned"]["k_err"] < -0.15
 
 
-@pytest.mark.parametrize("args, message", [
-    (["--at-ms", "abc"], "error: --at-ms 'abc': comma-separated milliseconds"),
-    (["--at-ms", "0"], "error: --at-ms: each instant must be in (0, 250] ms"),
-    (["--contact", "99"], "error: sample 'balloons' has 5 contacts in the replay, not 100"),
+@pytest.mark.parametrize("module, args, message", [
+    ("error_budget", ["--at-ms", "abc"], "error: --at-ms 'abc': comma-separated milliseconds"),
+    ("error_budget", ["--at-ms", "0"], "error: --at-ms: each instant must be in (0, 250] ms"),
+    ("error_budget", ["--contact", "99"], "error: sample 'balloons' has 5 contacts in the replay, not 100"),
+    ("reconvergence", ["--seeds", "1-3"], "error: --seeds '1-3': pairs DEMO:REPLAY of integers, comma-separated"),
+    ("reconvergence", ["--seeds", "1:2:3"], "error: --seeds '1:2:3': pairs DEMO:REPLAY of integers, comma-separated"),
 ])
-def test_bad_options_end_in_one_line(args, message):
-    p = subprocess.run([sys.executable, "-m", "hil.experiments.error_budget", *args], capture_output=True, text=True,
+def test_bad_options_of_the_studies_end_in_one_line(module, args, message):
+    p = subprocess.run([sys.executable, "-m", f"hil.experiments.{module}", *args], capture_output=True, text=True,
                        timeout=300)
     assert p.returncode != 0
     assert p.stderr.strip().splitlines()[-1] == message
+
+
+def test_seed_pairs_pool_their_contacts():
+    p = subprocess.run([sys.executable, "-m", "hil.experiments.reconvergence", "--estimators", "contact", "--cycles",
+                        "force", "--samples", "vinyl_balls", "--seeds", "1:3,2:4", "--duration-s", "4"],
+                       capture_output=True, text=True, timeout=300)
+    assert p.returncode == 0, p.stderr
+    row = p.stdout.strip().splitlines()[-1].split("|")
+    assert row[3].strip() == "vinyl_balls"
+    assert int(row[4]) == 4                                # two grasps in 4 s, twice

@@ -4,7 +4,7 @@ Table 2 sample, paper and contact estimator side by side.
 
 Run: .venv/bin/python -m hil.experiments.reconvergence [--estimators paper,contact]
      [--cycles position,force] [--samples balloons,...] [--rate-hz 10000] [--duration-s 10]
-     [--set separate_md=true ...]
+     [--seeds 1:3,2:4] [--set separate_md=true ...]
 
 Re-convergence is defined once, in :mod:`hil.experiments.cycles` (events and
 ``reconvergence_s``): from the true contact onset until the estimated K stays within 10%
@@ -43,7 +43,7 @@ def reconvergence_s(log: np.ndarray, rate_hz: float) -> list[tuple[float, bool]]
 
 
 def cycle_replay_log(gains: GainsConfig, sample_name: str, cycle_kind: str, rate_hz: float = 10_000.0,
-                     duration_s: float = 10.0) -> np.ndarray:
+                     duration_s: float = 10.0, demo_seed: int = 1, replay_seed: int = 3) -> np.ndarray:
     """Record a grasp-cycle demonstration on the sample (position: POSITION control of the
     cycle; force: FORCE_HANDOVER), replay it by MRS (excitation on) on the same sample; the
     replay's log. Demonstration and replay run the estimator of ``gains``."""
@@ -58,9 +58,9 @@ def cycle_replay_log(gains: GainsConfig, sample_name: str, cycle_kind: str, rate
         xf, f, intent = force_cycle_commands(rate_hz, duration_s, cycle)
         ctrl = Controller(gains, rate_hz, ControlMode.FORCE_HANDOVER, position_cmd_rad=xf, force_cmd_nm=f,
                           grasp_intent=intent)
-    demo = run_direct(ctrl, SimulatedGripper(pc, s, 1 / rate_hz, seed=1)).demonstration(cycle_kind)
+    demo = run_direct(ctrl, SimulatedGripper(pc, s, 1 / rate_hz, seed=demo_seed)).demonstration(cycle_kind)
     return run_direct(Controller(gains, rate_hz, ControlMode.MRS, demo_a=demo),
-                      SimulatedGripper(pc, s, 1 / rate_hz, seed=3)).log
+                      SimulatedGripper(pc, s, 1 / rate_hz, seed=replay_seed)).log
 
 
 def main() -> None:
@@ -70,9 +70,18 @@ def main() -> None:
     ap.add_argument("--samples", default=",".join(load_samples()))
     ap.add_argument("--rate-hz", type=float, default=10_000.0)
     ap.add_argument("--duration-s", type=float, default=10.0)
+    ap.add_argument("--seeds", default="1:3", metavar="DEMO:REPLAY,...",
+                    help="plant noise seeds of the demonstration and the replay; several pairs pool their contacts "
+                         "(e.g. 1:3,2:4,5:6,7:8)")
     ap.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
                     help="an [estimator] setting for this run, e.g. separate_md=true (repeatable)")
     a = ap.parse_args()
+    try:
+        seeds = [tuple(int(v) for v in pair.split(":")) for pair in a.seeds.split(",")]
+        if any(len(p) != 2 for p in seeds):
+            raise ValueError
+    except ValueError:
+        raise SystemExit(f"error: --seeds {a.seeds!r}: pairs DEMO:REPLAY of integers, comma-separated") from None
     settings = {}
     for item in a.set:
         key, _, value = item.partition("=")
@@ -83,7 +92,8 @@ def main() -> None:
         g = with_estimator(load_gains(), method, **settings)
         for kind in a.cycles.split(","):
             for name in a.samples.split(","):
-                rc = reconvergence_s(cycle_replay_log(g, name, kind, a.rate_hz, a.duration_s), a.rate_hz)
+                rc = [r for sd, sr in seeds for r in
+                      reconvergence_s(cycle_replay_log(g, name, kind, a.rate_hz, a.duration_s, sd, sr), a.rate_hz)]
                 t_ms = np.array([r[0] for r in rc]) * 1e3
                 print(f"| {method} | {kind} | {name} | {len(rc)} | {np.median(t_ms):.1f} | {t_ms.max():.1f} | "
                       f"{'yes' if all(r[1] for r in rc) else 'no'} |", flush=True)
