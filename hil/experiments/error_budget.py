@@ -9,6 +9,11 @@ contact from its true onset to a few instants after it, with three forces:
 - ``rfob``: what the estimator fits, Q f_rfob less the RFOB's J (1 - Q) x''_f term;
 - ``aligned``: the same with the torque the amplifier applied (one period later than
   the RFOB assumes: the observer is linear in the torque, so this is exact);
+- ``coulomb-true-v``: ``aligned`` with the RFOB's Coulomb term evaluated on the finger's true
+  velocity instead of the pseudo-differentiated one (a simulation-only diagnostic);
+- ``estimator``: what the contact estimator fits today (docs/control.md, items 6 and 7):
+  ``rfob`` with the RFOB's Coulomb term re-evaluated on x'_f, weighted near standstill, on
+  the regressors of the edge-timed position;
 - ``true``: the plant's contact force through the same Q(s)^2.
 
 Each is fitted with D free and with D fixed at the sample's true damping. Printed: the K
@@ -24,8 +29,11 @@ import argparse
 import math
 
 import numpy as np
+from numba import njit
 
 from hil.control.config import load_gains, with_estimator
+from hil.estimation.contact import edge_timed_position
+from hil.estimation.impedance import EstimatorBuffers
 from hil.experiments import cycles
 from hil.experiments.reconvergence import cycle_replay_log
 from hil.sim.samples import load_samples
@@ -43,26 +51,50 @@ def lowpass(u: np.ndarray, a: float) -> np.ndarray:
     return y
 
 
+@njit(cache=True)
+def _edge_timed(rec, readings, out):
+    for i in range(readings.shape[0]):
+        out[i] = edge_timed_position(rec[0], readings[i])
+
+
+def _cascade(x: np.ndarray, g: float, a: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    y1 = lowpass(x, a)
+    y2 = lowpass(y1, a)
+    return g * g * (x - 2.0 * y1 + y2), g * (y1 - y2), y2
+
+
 def budget(sample: str, contact: int, at_ms: list[float]) -> list[dict]:
     gains = with_estimator(load_gains(), "contact")
     obs = gains.observer
     g = obs.dob_cutoff_rad_s
     a = math.exp(-g / RATE_HZ)
     j_rfob = obs.nominal_inertia_kgm2 + obs.rfob_inertia_error_kgm2
+    es = gains.estimator
     log = cycle_replay_log(gains, sample, "force", RATE_HZ)
     x = log["x_meas_rad"]
-    y1 = lowpass(x, a)
-    y2 = lowpass(y1, a)
-    p0, p1, p2 = g * g * (x - 2.0 * y1 + y2), g * (y1 - y2), y2
+    p0, p1, p2 = _cascade(x, g, a)
     rfob_term = j_rfob * (p0 - lowpass(p0, a))
+    buf = EstimatorBuffers(g, es.window_s, 1.0 / RATE_HZ, es.min_relative_pivot, "contact", **es.contact_settings())
+    x_edge = np.zeros_like(x)
+    _edge_timed(buf.rec, x, x_edge)
+    regressors = {"reading": (p1, p2), "edge-timed": _cascade(x_edge, g, a)[1:]}
+    fc, w = obs.rfob_coulomb_friction_nm, obs.friction_smoothing_rad_s
+    coulomb_rfob = lowpass(lowpass(fc * np.tanh(log["v_rad_s"] / w), a), a)
+    q1 = regressors["edge-timed"][0]
+    u_doubt = fc * (1.0 - np.tanh(np.abs(p1) / es.friction_doubt_rad_s)) if es.friction_doubt_rad_s > 0 else 0 * p1
+    weight = es.force_noise_nm ** 2 / (es.force_noise_nm ** 2 + u_doubt ** 2)
     tau = log["tau_ref_nm"]
     # the RFOB used tau_prev; the plant moved under the one before it: less Q (tau_prev - tau_prev2)
     dtau = np.concatenate([[0.0], np.diff(np.concatenate([[0.0], tau]))[:-1]])
     forces = {
         "rfob": lowpass(log["f_rfob_nm"], a) - rfob_term,
         "aligned": lowpass(log["f_rfob_nm"] - lowpass(dtau, a), a) - rfob_term,
+        "coulomb-true-v": lowpass(log["f_rfob_nm"] - lowpass(dtau, a), a) - rfob_term + coulomb_rfob
+        - lowpass(lowpass(fc * np.tanh(log["true_velocity_rad_s"] / w), a), a),
+        "estimator": lowpass(log["f_rfob_nm"], a) - rfob_term + coulomb_rfob - fc * np.tanh(p1 / w),
         "true": lowpass(lowpass(log["true_force_nm"], a), a),
     }
+    del q1
     d_true = load_samples()[sample].damping_nms_per_rad
     ev = [e for e in cycles.events(log, RATE_HZ) if e[2] == "contact"]
     if not 0 <= contact < len(ev):
@@ -73,13 +105,16 @@ def budget(sample: str, contact: int, at_ms: list[float]) -> list[dict]:
         i = i0 + int(round(t_ms * RATE_HZ / 1000.0))
         k_true = float(log["true_stiffness_nm_per_rad"][i])
         sl = slice(i0 + 20, i + 1)  # from 2 ms after the onset, as the detector's window roughly is
-        u = p2[sl] - p2[i]
         row = {"t_ms": t_ms, "k_true": k_true, "v_rad_s": float(log["true_velocity_rad_s"][i]),
                "k_online": float(log["est_k"][i]), "fits": {}}
         for name, f in forces.items():
-            free, *_ = np.linalg.lstsq(np.column_stack([p1[sl], u, u * u, np.ones_like(u)]), f[sl], rcond=None)
-            fixed, *_ = np.linalg.lstsq(np.column_stack([u, u * u, np.ones_like(u)]), f[sl] - d_true * p1[sl],
-                                        rcond=None)
+            v, xf = regressors["edge-timed" if name == "estimator" else "reading"]
+            sw = np.sqrt(weight[sl]) if name == "estimator" else np.ones(i + 1 - (i0 + 20))
+            u = xf[sl] - xf[i]
+            free, *_ = np.linalg.lstsq(np.column_stack([v[sl], u, u * u, np.ones_like(u)]) * sw[:, None], f[sl] * sw,
+                                       rcond=None)
+            fixed, *_ = np.linalg.lstsq(np.column_stack([u, u * u, np.ones_like(u)]) * sw[:, None],
+                                        (f[sl] - d_true * v[sl]) * sw, rcond=None)
             row["fits"][name] = {"d": float(free[0]), "k_err": float(free[1] / k_true - 1.0),
                                  "k_err_d_true": float(fixed[0] / k_true - 1.0)}
         out.append(row)
