@@ -1,6 +1,6 @@
 """The contact estimator's edge-timed position (hil.estimation.contact.edge_timed_position):
-between encoder edges the finger moves on at the edge-to-edge velocity, inside the reading's
-cell. Measured on a slow, noisy press: 3-4 times closer to the finger than the reading."""
+between encoder edges the finger moves on at the edge-to-edge velocity while the motion is
+regular, inside the reading's cell, and holds at the crossed boundary otherwise."""
 
 from __future__ import annotations
 
@@ -39,12 +39,16 @@ def test_the_configured_step_is_the_motor_files():
 
 def test_a_slow_press_is_tracked_closer_than_the_reading_and_never_leaves_its_cell():
     t = np.arange(20_000) / RATE_HZ
-    # 0.02 rad/s (one step every 15 ms) plus a 3 Hz wobble: the slow motion of a hold
-    x = 0.02 * t + 0.001 * np.sin(2 * math.pi * 3 * t) + 0.3 * STEP_RAD
-    readings, refined = _refined(x)
-    err_reading = np.sqrt(np.mean((readings - x)[1000:] ** 2))
-    err_refined = np.sqrt(np.mean((refined - x)[1000:] ** 2))
-    assert err_refined < err_reading / 2.5              # measured about 1/3.5
+    # 0.02 rad/s: one step every 15 ms, the slow motion of a hold
+    ramp = 0.02 * t + 0.3 * STEP_RAD
+    readings, refined = _refined(ramp)
+    err_reading = np.sqrt(np.mean((readings - ramp)[1000:] ** 2))
+    assert np.sqrt(np.mean((refined - ramp)[1000:] ** 2)) < err_reading / 50   # measured 1/135: regular motion
+    # with a 3 Hz wobble the intervals are irregular near its turns and the estimate holds there
+    wobble = ramp + 0.001 * np.sin(2 * math.pi * 3 * t)
+    readings, refined = _refined(wobble)
+    err_reading = np.sqrt(np.mean((readings - wobble)[1000:] ** 2))
+    assert np.sqrt(np.mean((refined - wobble)[1000:] ** 2)) < err_reading / 1.6  # measured 1/2.1
     assert np.all(refined >= readings) and np.all(refined <= readings + STEP_RAD)
 
 
@@ -56,9 +60,9 @@ def test_at_a_reversal_the_estimate_stops_and_on_an_edge_it_is_on_the_crossed_bo
         up = readings[i] > readings[i - 1]
         boundary = readings[i] if up else readings[i - 1]
         assert abs(refined[i] - boundary) < 1e-12 * 1e3  # on the boundary (float rounding of c x step)
-    # the first edge after the turn (at tick 2000) starts from rest: the estimate holds there
-    # until the next edge gives the new velocity
+    # after the turn (at tick 2000) the estimate holds at each crossed boundary until two
+    # intervals in the new direction agree; from the third edge down it moves on, downward
     down = [i for i in edges if i > 2000]
-    assert np.ptp(refined[down[0]:down[1]]) < 1e-12
-    assert refined[down[1] + 5] < refined[down[1]]    # then it moves on, downward
+    assert np.ptp(refined[down[0]:down[1]]) < 1e-12 and np.ptp(refined[down[1]:down[2]]) < 1e-12
+    assert refined[down[2] + 5] < refined[down[2]]
     assert np.all(refined <= readings + STEP_RAD)

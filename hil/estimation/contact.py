@@ -92,6 +92,7 @@ CONTACT_FIELDS = [
     ("enc_step", "f8"),          # encoder step (rad): the regressors' position is edge-timed; 0: off
     ("er_started", "i8"), ("er_k", "i8"), ("er_tick", "i8"), ("er_dir", "i8"),
     ("er_last", "f8"), ("er_edge", "f8"), ("er_v", "f8"),
+    ("er_span", "i8"),           # ticks between the last two edges in one direction (0: after a reversal)
     ("z1", "f8"), ("z2", "f8"),  # the Q(s)^2 cascade of the edge-timed position
     ("doubt_v", "f8"),           # weights: |x'_f| below which the Coulomb sign is in doubt (0: off) ...
     ("noise2", "f8"),            # ... against this force noise floor, squared (N m)^2
@@ -329,9 +330,13 @@ def _refresh_live(r, ring, normal, rhs):
 def edge_timed_position(r, x):
     """The finger's position from an encoder reading x (a multiple of the step): at the tick the
     reading changes, the finger is at the boundary it crossed (the new reading moving up, the old
-    one moving down); between changes it moves on at the last edge-to-edge velocity (none after a
-    reversal), kept inside the reading's cell [x, x + step]. Over slow motion this is 3-4 times
-    closer to the finger than the reading (hil.experiments.error_budget)."""
+    one moving down); between changes it moves on at the last edge-to-edge velocity, kept inside
+    the reading's cell [x, x + step]. The velocity is used only while the motion is regular: the
+    last two intervals between edges in one direction within a factor of 2 of each other. After a
+    reversal, or in stick-slip (a burst across a cell, then a stop: the stiff samples under force
+    control), the estimate holds at the crossed boundary instead of running on to the next one.
+    Over slow regular motion it is 3-4 times closer to the finger than the reading
+    (tests/test_estimation_edge_timing.py)."""
     if r.er_started == 0:
         r.er_started = 1
         r.er_last = x
@@ -345,10 +350,12 @@ def edge_timed_position(r, x):
     if x != r.er_last:
         d = 1 if x > r.er_last else -1
         b = x if d > 0 else r.er_last
-        if d == r.er_dir:
-            r.er_v = (b - r.er_edge) * r.inv_period / (r.er_k - r.er_tick)
+        span = r.er_k - r.er_tick
+        if d == r.er_dir and r.er_span > 0 and 2 * span >= r.er_span and span <= 2 * r.er_span:
+            r.er_v = (b - r.er_edge) * r.inv_period / span
         else:
             r.er_v = 0.0
+        r.er_span = span if d == r.er_dir else 0
         r.er_edge = b
         r.er_tick = r.er_k
         r.er_dir = d

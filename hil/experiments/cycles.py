@@ -35,7 +35,9 @@ Per trial, beside the RMSE (:func:`transition_metrics`):
   touches less than ``MERGE_S`` apart are one contact, contacts shorter than
   ``MIN_CONTACT_S`` are bounces and not counted) and every step of the true
   tangent stiffness inside a contact (more than ``STEP_RATIO`` in one tick, the
-  finger touching on both: the layered object's core);
+  finger touching on both: the layered object's core), unless it comes so late in its
+  contact that less than ``MIN_EVAL_S`` is left before the release margin: nothing can
+  be measured there (the finger leaving the core just before it lets go);
 - re-convergence time of each event: from the event until the estimated K
   stays within ``K_TOLERANCE`` (10%) of the true tangent, where "stays" is checked
   up to the next event, the end of the contact less ``RELEASE_MARGIN_S``, or
@@ -75,6 +77,7 @@ STEP_RATIO = 0.2
 K_TOLERANCE = 0.10
 HORIZON_S = 0.3
 RELEASE_MARGIN_S = 0.05
+MIN_EVAL_S = 0.01
 FIRST_S = 0.05
 # sample numbers of the object-swap trials (not row numbers): 11-14 the rotations of the
 # pattern's samples C (11 starts with the first C), 20 the layered object
@@ -205,8 +208,9 @@ def events(log: np.ndarray, rate_hz: float) -> list[tuple[int, int, str]]:
             # both ticks touching: a lift-off shorter than MERGE_S inside the contact is no step
             jump = (seg[:-1] > 0) & (seg[1:] > 0) & (np.abs(seg[1:] / seg[:-1] - 1.0) > STEP_RATIO)
         last = -10**9
+        latest = b - int(round((RELEASE_MARGIN_S + MIN_EVAL_S) * rate_hz))
         for j in np.flatnonzero(jump):
-            if j - last > MERGE_S * rate_hz:   # one step, however many ticks it takes
+            if j - last > MERGE_S * rate_hz and a + 1 + int(j) <= latest:  # one step, however many ticks it takes
                 out.append((a + 1 + int(j), b, "step"))
             last = j
     return sorted(out)
