@@ -33,6 +33,17 @@ to the other in one tick (docs/control.md).
    w alpha_ls + (1 - w) clip(alpha_A, 0, 1): unless both demonstrations press,
    alpha_A holds and moves only into [0, 1] (C's impedance says nothing about
    how to weigh two free-space motions);
+2b. reach, position demonstrations (the force command completed, 5.): the target
+   keeps x_C = x_B + alpha (x_A - x_B) within C's deformation under the force both
+   demonstrations exert of their envelope, |x_C - [x_A, x_B]| <= min(|f_A|, |f_B|) / k
+   (k: C's estimated stiffness). Position demonstrations agree on x: their spread is
+   tracking error, and extrapolating it (x 11 at the clamp) is only magnified noise;
+   the force C needs comes from the completion, not from alpha. In a hold the bound is
+   far (1.65 N m / 6 N m/rad = 0.27 rad against 0.015 rad of extrapolated spread on
+   hard springs); as a release unloads the demonstrations it closes with their force,
+   so alpha_A is back in [0, 1] before either lets go instead of magnifying the few
+   milliseconds by which two demonstrations leave their objects apart
+   (docs/transitions.md, "The release ramp");
 3. a rate limit: alpha_A moves by at most ``max_rate_per_ms`` per millisecond
    (from 1 at the end of the warm-up too);
 4. admissibility: alpha_A is kept inside the interval where the blended position
@@ -44,12 +55,16 @@ Then :func:`blend_commands` forms the commands of eqs. (10)-(11) and
 
 5. completes them with C's estimated impedance (``complete``): the residual
    r = num - alpha_A den = Z_C(x_C) - f_C, averaged over ``window_s`` and
-   weighted by w, goes into the force command (COMPLETE_FORCE, position
-   demonstrations) or the position command (COMPLETE_POSITION, r / k, bounded by
-   the demonstrations' spread). Where alpha_A solves eq. (13) r = 0; where no
-   weight can (den near 0 where A and B press alike, a clamp, the rate limit)
-   the commands still agree with C instead of carrying A's and B's force into a
-   sample that presses far less (docs/control.md, "Why far extrapolation tripped");
+   weighted by max(w, C's own contact weight), goes into the force command
+   (COMPLETE_FORCE, position demonstrations) or the position command
+   (COMPLETE_POSITION, r / k, bounded by the demonstrations' spread). The residual
+   is C's impedance: it holds while C presses and goes to 0 with C's deformation
+   (with 2b. x_C is then the demonstrations' own), not in the 4 ms in which the
+   demonstrations' smaller force passes from 2 to 1 contact floor at a release.
+   Where alpha_A solves eq. (13) r = 0; where no weight can (den near 0 where A
+   and B press alike, a clamp, the rate limit) the commands still agree with C
+   instead of carrying A's and B's force into a sample that presses far less
+   (docs/control.md, "Why far extrapolation tripped");
 6. out of contact (the demonstrations and C's measured force) draws them into
    the demonstrations' envelope [min(x_A, x_B), max(x_A, x_B)] and the same for
    f, closing over ``release_s`` and opening at once; a grasp never pulls: the
@@ -83,9 +98,11 @@ FALLBACK_SMALL_DEN = 2      # paper: |den| < den_min; robust: the prior outweigh
 FALLBACK_CLAMPED = 3        # [alpha_min, alpha_max]
 FALLBACK_RATE_LIMITED = 4   # robust: the rate limit held alpha_A back
 FALLBACK_ADMISSIBLE = 5     # robust: the position range or a non-pulling force held alpha_A back
+FALLBACK_REACH = 6          # robust: C's deformation under the demonstrated force bounded the extrapolation
 FALLBACK_TEXT = {
     FALLBACK_NONE: "none", FALLBACK_WARMUP: "warm-up", FALLBACK_SMALL_DEN: "small den",
     FALLBACK_CLAMPED: "clamped", FALLBACK_RATE_LIMITED: "rate limited", FALLBACK_ADMISSIBLE: "admissible range",
+    FALLBACK_REACH: "reach",
 }
 
 ALPHA_DTYPE = np.dtype(
@@ -119,6 +136,7 @@ ALPHA_DTYPE = np.dtype(
         ("res_avg", "f8"),          # the residual averaged over window_s
         ("envelope_w", "f8"),       # how far the demonstrations' envelope is open (1: contact)
         ("release_step", "f8"),     # the most envelope_w closes in a tick
+        ("release_rule", "i8"),     # 1: the reach bound (2b.) and the completion held by C's contact (5.)
     ]
 )
 
@@ -140,8 +158,13 @@ def make_alpha(
     complete: int = COMPLETE_OFF,
     contact_floor_nm: float = 0.05,
     release_s: float = 0.01,
+    release_rule: bool = True,
 ) -> np.ndarray:
-    """The alpha record; ``method`` 'paper' (eqs. 14-18 as written) or 'robust' (module docstring)."""
+    """The alpha record; ``method`` 'paper' (eqs. 14-18 as written) or 'robust' (module docstring).
+
+    ``release_rule`` False: the robust rule without the reach bound (2b.) and with the
+    completion weighted by the demonstrations' contact alone, as before issue 14's 0.15 s
+    release (kept to measure against, docs/transitions.md)."""
     if method not in METHODS:
         raise ValueError(f"adaptation method {method!r}: choose from {', '.join(METHODS)}")
     rec = np.zeros(1, ALPHA_DTYPE)
@@ -161,6 +184,7 @@ def make_alpha(
     r["complete"] = complete
     r["contact_floor_nm"] = contact_floor_nm
     r["release_step"] = period_s / release_s
+    r["release_rule"] = 1 if release_rule else 0
     return rec
 
 
@@ -254,6 +278,19 @@ def alpha_step_robust(al, have_estimate, m, d, k, h, xa, va, aa, fa, xb, vb, ab,
     if r.s_dd < lam2 or w < 1.0:
         state = FALLBACK_SMALL_DEN
         r.n_small_den += 1
+    if r.release_rule != 0 and r.complete == COMPLETE_FORCE and k > 0.0:
+        # reach (2b.): x_C = x_B + alpha (x_A - x_B) leaves the demonstrations' envelope by at most
+        # C's deformation under the force both demonstrations exert, min(|f_A|, |f_B|) / k
+        spread = abs(xa - xb)
+        reach = min(abs(fa), abs(fb)) / k
+        if spread * 1e6 > reach:    # else the bound lies beyond any clamp
+            lo_r = -reach / spread
+            if target < lo_r:
+                target = lo_r
+                state = FALLBACK_REACH
+            elif target > 1.0 - lo_r:
+                target = 1.0 - lo_r
+                state = FALLBACK_REACH
     step = target - prev
     if step > r.max_step:
         target = prev + r.max_step
@@ -299,9 +336,14 @@ def blend_commands(al, alpha, have_estimate, k, xa, fa, xb, fb, f_meas):
     if r.complete != COMPLETE_OFF and have_estimate != 0:
         # averaged over the rule's window like alpha_A itself (num and den carry the noise of
         # x'' and the RFOB force tick by tick); all of it while both demonstrations press
-        # with twice the floor, none once either is out of contact
+        # with twice the floor, none once either is out of contact; with the release rule
+        # also all of it while C itself presses (the residual is C's impedance: it holds while
+        # C is in contact, and goes to 0 with C's deformation instead of in one step)
         r.res_avg += r.ew_beta * ((r.num - alpha * r.den) - r.res_avg)
-        res = r.res_avg * r.contact_w
+        wr = r.contact_w
+        if r.release_rule != 0:
+            wr = max(wr, contact_weight(f_meas, r.contact_floor_nm))
+        res = r.res_avg * wr
         if r.complete == COMPLETE_FORCE:
             f_cmd += res
             r.residual = res

@@ -25,6 +25,7 @@ from hil.adaptation.alpha import (
     FALLBACK_ADMISSIBLE,
     FALLBACK_CLAMPED,
     FALLBACK_RATE_LIMITED,
+    FALLBACK_REACH,
     FALLBACK_SMALL_DEN,
 )
 from hil.adaptation.demonstration import Demonstration
@@ -100,7 +101,8 @@ def _run_loop(
                 log[k, i] = out_flat[i]
             if adaptive:
                 st = al[0].fallback
-                if st == FALLBACK_CLAMPED or st == FALLBACK_RATE_LIMITED or st == FALLBACK_ADMISSIBLE:
+                if (st == FALLBACK_CLAMPED or st == FALLBACK_RATE_LIMITED or st == FALLBACK_ADMISSIBLE
+                        or st == FALLBACK_REACH):
                     n_clamped += 1
                 elif st == FALLBACK_SMALL_DEN:
                     n_fallback += 1
