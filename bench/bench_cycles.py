@@ -38,7 +38,7 @@ def main() -> None:
     ap.add_argument("--jobs", type=int, default=2)
     ap.add_argument("--rate-hz", type=float, default=10_000.0)
     ap.add_argument("--release-ramp-s", type=float, default=None,
-                    help="cycle open/close ramp (default: hil.experiments.cycles.EXPERIMENT_CYCLE's 0.3 s)")
+                    help="cycle open/close ramp (default: hil.experiments.cycles.EXPERIMENT_CYCLE's 0.15 s)")
     ap.add_argument("--no-figures", action="store_true")
     a = ap.parse_args()
     cycle = EXPERIMENT_CYCLE if a.release_ramp_s is None else GraspCycle(ramp_s=a.release_ramp_s)

@@ -9,10 +9,12 @@ import numpy as np
 import pytest
 
 from hil.adaptation.alpha import (
+    COMPLETE_FORCE,
     FALLBACK_ADMISSIBLE,
     FALLBACK_CLAMPED,
     FALLBACK_NONE,
     FALLBACK_RATE_LIMITED,
+    FALLBACK_REACH,
     AlphaBlender,
 )
 from hil.control.commands import paper_force_command
@@ -222,3 +224,87 @@ def test_free_space_alpha_follows_the_demonstrations_own_motion(mode):
     assert np.all((xc[settled] >= lo[settled] - 1e-9) & (xc[settled] <= hi[settled] + 1e-9))
     f_hi = np.maximum(np.maximum(da.force_nm, db.force_nm), 0.0)   # never pulls: 0 where both read < 0
     assert np.all(log["f_cmd_nm"][settled] <= f_hi[settled] + 1e-9)
+
+
+def test_reach_bounds_the_position_extrapolation_as_the_demonstrations_unload():
+    """The release rule's reach (hil.adaptation.alpha, 2b.): position demonstrations 0.01 rad
+    apart, C stiffer than both, so eq. (13) asks alpha_A = -9 (x_C 0.09 rad beyond B). While
+    the demonstrations press 0.86-1.06 N m the bound min(|f_A|, |f_B|) / k = 0.17 rad is far; as
+    their force falls to 0.06 N m over 100 ms (a release) x_C is drawn into their envelope with
+    it (the bound on alpha_A rises by 0.16 per ms, inside alpha_A's rate limit). Without the
+    rule alpha_A stays where eq. (13) puts it."""
+    k, xa, xb, spread = 5.0, 0.19, 0.20, 0.01
+
+    def run(rule: bool):
+        b = AlphaBlender(0.001, -10.0, 11.0, **{**ROBUST, "complete": COMPLETE_FORCE, "release_rule": rule})
+        xs, states = [], set()
+        for i in range(2100):
+            s = 1.0 if i < 1000 else max(0.0, 1.0 - (i - 1000) / 1000)   # the unloading: 100 ms
+            fa, fb = 1.0 * s + 0.06, 0.8 * s + 0.06     # both still in contact (> 2 floors) at the end
+            # C: f = k x + h with h chosen so that alpha_A = -9 solves eq. (13) at every tick
+            den = fa - fb + k * (xb - xa)
+            h = fb - k * xb + (-9.0) * den
+            a = b.step(True, 0.0, 0.0, k, h, xa, 0.0, 0.0, fa, xb, 0.0, 0.0, fb)
+            xs.append((xb + a * (xa - xb), min(fa, fb)))
+            states.add(b.fallback)
+        return np.asarray(xs), states
+
+    on, states = run(True)
+    off, _ = run(False)
+    assert off[-1, 0] == pytest.approx(xb + 9.0 * spread, abs=1e-3)   # 0.29 rad: 0.09 beyond B
+    assert on[999, 0] == pytest.approx(off[999, 0], abs=1e-12)         # the hold: the bound is far
+    beyond = on[:, 0] - xb                           # x_C beyond the envelope's top (B)
+    reach = on[:, 1] / k
+    # the rate limit (0.02 a tick) moves x_C by at most 0.02 x the spread a tick ...
+    assert np.abs(np.diff(beyond)).max() <= 0.02 * spread + 1e-12
+    # ... and the bound closes more slowly than that: through the unloading x_C stays within
+    # the reach, one tick's rate limit behind at most (measured: on it from 67 ms into it)
+    assert np.all(beyond[1000:] <= reach[1000:] + 0.02 * spread + 1e-12)
+    assert np.abs(beyond[-100:] - reach[-100:]).max() < 1e-9
+    assert beyond[-1] == pytest.approx(0.06 / k, abs=1e-6)           # 0.012 rad at the end
+    assert FALLBACK_REACH in states
+
+
+@pytest.mark.slow
+@pytest.mark.timeout(300)
+def test_release_of_hard_springs_at_the_default_ramps_stays_inside_the_safety_limits():
+    """The trips of docs/transitions.md, "The release ramp": position cycles with GraspCycle's
+    0.15 s ramps recorded on balloons and puffs (pattern 3), replayed on hard springs (3.6x
+    stiffer: alpha_A at its -10 clamp). Without the release rule the finger leaves the object at
+    up to 36 rad/s and passes position_min (-0.35 rad) 25 ms after the release at 3.87 s; with it
+    alpha_A is back in [0, 1] before the demonstrations let go and the finger opens to at most
+    -0.20 rad (measured; the open position is -0.15 rad)."""
+    from hil.control.commands import GraspCycle, position_cycle_command
+    from hil.sim.samples import load_samples
+
+    rate, dur = 10_000.0, 4.0
+    cycle = GraspCycle()
+    plant = load_plant_config()
+    plant = plant.model_copy(update={"plant": plant.plant.model_copy(update=cycle.simulated_plant())})
+    base = load_gains()
+    tab = load_samples()
+    x = position_cycle_command(rate, dur, cycle)
+    da, db = _demos("position", x, [tab["balloons"], tab["puffs"]], rate, base, plant)
+    res = {}
+    for rule in (False, True):
+        ctrl = Controller(base, rate, ControlMode.ADAPTIVE, demo_a=da, demo_b=db)
+        ctrl.alpha[0]["release_rule"] = 1 if rule else 0
+        res[rule] = run_direct(ctrl, SimulatedGripper(plant, tab["hard_springs"], 1 / rate, seed=3),
+                               reference_position_rad=x)
+    off, on = res[False], res[True]
+    assert off.failed and off.stats.safety_trips == ["position_limit"]
+    assert 3.85 < off.stats.trip_time_s < 3.9                      # measured 3.87 s
+    assert not on.failed
+    assert on.log["true_position_rad"].min() > -0.26               # measured -0.20 rad
+    assert on.rmse_position_true_rad < 0.05                        # measured 0.028 rad
+    assert on.stats.max_alpha_step <= 0.02 + 1e-12                 # 0.2 per ms at 10 kHz
+    assert np.all(on.log["f_cmd_nm"] >= 0.0)
+    alpha = on.log["alpha_a"]
+    free = on.log["true_in_contact"] < 0.5
+    t = on.log["t_s"]
+    assert alpha[(t > 1.0) & ~free].min() < -5.0                   # extrapolation in the holds
+    # at the moment C lets go of the object (each release) alpha_A is already inside [0, 1]
+    lets_go = np.flatnonzero(np.diff(free.astype(int)) == 1) + 1
+    lets_go = lets_go[t[lets_go] > 1.0]
+    assert len(lets_go) >= 1
+    assert np.all((alpha[lets_go] >= -0.5) & (alpha[lets_go] <= 1.5)), alpha[lets_go]

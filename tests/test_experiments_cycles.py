@@ -9,6 +9,7 @@ import json
 import numpy as np
 import pytest
 
+from hil.control.commands import GraspCycle
 from hil.experiments import cycles
 from hil.experiments.trial import LOG_DTYPE
 from tools.main import main
@@ -37,7 +38,10 @@ def test_cycle_experiments_results_keys_and_per_trial_fields(paper_run):
         assert set(s["transitions"]) == {"mrs", "proposed"}
     assert set(doc["summary"]["object-swap"]["vs_unchanged"]) == {"patterns", "all"}
     assert doc["meta"]["estimator_method"] == "paper"
-    assert doc["meta"]["cycle"]["ramp_s"] == cycles.EXPERIMENT_RAMP_S == 0.3
+    # one cycle for the experiments and hil demo --cycle: GraspCycle's own (0.15 s ramps)
+    assert cycles.EXPERIMENT_CYCLE == GraspCycle()
+    assert doc["meta"]["cycle"] == cycles.cycle_meta(GraspCycle())
+    assert doc["meta"]["cycle"]["ramp_s"] == 0.15
     # 4 samples C x 3 methods per cycle experiment; object-swap 4 swap orders + the layered object
     n = {e: sum(t["experiment"] == e for t in doc["trials"]) for e in doc["summary"]}
     assert n == {"position-cycle": 12, "force-cycle": 12, "object-swap": 15}
@@ -62,17 +66,18 @@ def test_cycle_experiments_reduce_the_error_and_the_paper_window_takes_about_100
     _, doc = paper_run
     for e in ("position-cycle", "force-cycle", "object-swap"):
         a = doc["summary"][e]["truth"]["all"]
-        # measured: position-cycle -88%, force-cycle -97%, object-swap -88% (pattern 3, 2 kHz, 4 s)
+        # measured: position-cycle -89%, force-cycle -97%, object-swap -89% (pattern 3, 2 kHz, 4 s,
+        # 0.15 s ramps; no proposed trial trips: the release of hard springs is inside the 4 s)
         assert a["reduction"] > 0.6, e
         assert a["p"] < 0.05, e
         assert doc["summary"][e]["success"]["all"]["proposed"]["n_failed"] == 0, e
         tr = doc["summary"][e]["transitions"]["proposed"]
-        # the paper's 0.1 s window mixes free-space samples for ~100 ms: measured medians 91-93 ms
+        # the paper's 0.1 s window mixes free-space samples for ~100 ms: measured medians 92-93 ms
         assert 0.05 < tr["reconvergence_median_s"] < 0.2, e
-        # measured: peak |true force - force command| in the first 50 ms at most 0.091 N m
+        # measured: peak |true force - force command| in the first 50 ms at most 0.077 N m
         assert 0.0 < tr["peak_force_error_50ms_max_nm"] < 0.25, e
     vs = doc["summary"]["object-swap"]["vs_unchanged"]["all"]
-    # measured: swapped +2.6%, layered -8.2% against the same pattern's unchanged objects
+    # measured: swapped +1.6%, layered -8.3% against the same pattern's unchanged objects
     assert abs(vs["swap_vs_unchanged"]) < 0.25
     assert vs["swap_mrs_mean"] > 3 * vs["swap_proposed_mean"]
     swaps = [t for t in doc["trials"] if t["experiment"] == "object-swap"]
@@ -151,8 +156,6 @@ def test_reconvergence_on_a_known_log():
 
 
 def test_force_cycle_is_judged_over_the_holds():
-    from hil.control.commands import GraspCycle
-
     c = GraspCycle()
     m = cycles.force_hold_mask(1000.0, 10.0, c)
     t = np.arange(len(m)) / 1000.0

@@ -58,8 +58,8 @@ def add_subparser(subparsers: Any) -> None:
                    help="position, force or all (default all: the paper's two), or a comma list of position, "
                         "force, position-cycle, force-cycle, object-swap")
     p.add_argument("--release-ramp-s", type=finite_float(0, 1, lo_open=True), default=None, metavar="S",
-                   help="grasp-cycle experiments: open/close ramp of the cycle (default 0.3; "
-                        "hil demo --cycle uses 0.15, docs/transitions.md)")
+                   help="grasp-cycle experiments: open/close ramp of the cycle (default 0.15, "
+                        "hil demo --cycle's; docs/transitions.md)")
     p.add_argument("--estimator", default=None, metavar="METHOD",
                    help="estimator of every trial: paper (eq. 7's 0.1 s window) or contact "
                         "(default: configs/gains.toml's estimator.method)")

@@ -62,13 +62,12 @@ from hil.sim.plant import MotorFile
 from hil.sim.samples import CHANGING_SAMPLES_PATH, Sample, load_sample_file
 
 LAYERED_SAMPLE = "skinned_spring"   # configs/samples/changing.toml
-# The experiments' cycle: GraspCycle's defaults (five grasps in 10 s, open 0.15 rad) with 0.3 s
-# open/close ramps instead of 0.15 s. Measured (docs/transitions.md): with 0.15 s the replays
-# are thrown past the safety's position_min at the release of hard springs (proposed 2 of 16
-# position-cycle trials, 5 of 20 object-swap); with 0.3 s none is. ReproduceConfig.cycle
-# (hil reproduce --release-ramp-s) runs any other.
-EXPERIMENT_RAMP_S = 0.3
-EXPERIMENT_CYCLE = GraspCycle(ramp_s=EXPERIMENT_RAMP_S)
+# The experiments' cycle is hil demo --cycle's: GraspCycle's defaults (five grasps in 10 s, open
+# 0.15 rad, 0.15 s ramps). Until the robust alpha's release rule (hil.adaptation.alpha, 2b. and 5.)
+# the 0.15 s release threw the proposed replays on hard springs past position_min, and the
+# experiments ran 0.3 s ramps (docs/transitions.md, "The release ramp"). ReproduceConfig.cycle
+# (hil reproduce --release-ramp-s) runs any other ramp.
+EXPERIMENT_CYCLE = GraspCycle()
 MERGE_S = 0.02
 MIN_CONTACT_S = 0.1
 STEP_RATIO = 0.2
