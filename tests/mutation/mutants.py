@@ -133,6 +133,13 @@ MUTANTS: tuple[Mutant, ...] = (
            BLEND_CALL.replace("[k, 0], table[k, 3],", "[k, 0], table[k, 7],", 1)
            .replace("[k, 4], table[k, 7]", "[k, 4], table[k, 3]", 1), EQUATIONS, "eq. (13) weights"),
     # the robust rule's blend (the default; the paper's rule has its own line)
+    # the robust rule's release rule (issue 14, docs/transitions.md "The release ramp")
+    Mutant("alpha-reach-max-force", ALPHA, "reach = min(abs(fa), abs(fb)) / k",
+           "reach = max(abs(fa), abs(fb)) / k", ("tests/test_adaptation_robust.py",),
+           "the reach is C's deformation under the force both demonstrations exert"),
+    Mutant("blend-completion-not-held-by-c", ALPHA,
+           "wr = max(wr, contact_weight(f_meas, r.contact_floor_nm))", "wr = wr",
+           ("tests/test_adaptation_robust.py",), "the completion drops in one step at a release"),
     Mutant("blend-beta-not-one-minus-alpha", ALPHA, "    beta = 1.0 - alpha\n    x_cmd = alpha * xa",
            "    beta = 1.0 + alpha\n    x_cmd = alpha * xa", CLOSED_LOOP, "eq. (14)"),
     # --- supervisor
