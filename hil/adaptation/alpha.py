@@ -39,7 +39,7 @@ to the other in one tick (docs/control.md).
    (k: C's estimated stiffness). Position demonstrations agree on x: their spread is
    tracking error, and extrapolating it (x 11 at the clamp) is only magnified noise;
    the force C needs comes from the completion, not from alpha. In a hold the bound is
-   far (1.65 N m / 6 N m/rad = 0.27 rad against 0.015 rad of extrapolated spread on
+   far (1.25 N m / 6.1 N m/rad = 0.20 rad against 0.015 rad of extrapolated spread on
    hard springs); as a release unloads the demonstrations it closes with their force,
    so alpha_A is back in [0, 1] before either lets go instead of magnifying the few
    milliseconds by which two demonstrations leave their objects apart
