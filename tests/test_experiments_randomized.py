@@ -52,6 +52,7 @@ def test_random_samples_run_reports_spread_and_writes_rerunnable_rows(tmp_path, 
     assert rc == 0
     printed = capsys.readouterr().out
     assert "reduction median" in printed and "10th percentile" in printed and "worst row" in printed
+    assert "K within 5% at 0.2 s" in printed
     doc = json.loads((out / "results.json").read_text())
     assert doc["format"] == "hil-reproduce-randomized" and doc["sample_seed"] == 3
     for e in ("position", "force"):
@@ -60,6 +61,11 @@ def test_random_samples_run_reports_spread_and_writes_rerunnable_rows(tmp_path, 
         reds = sorted(r["reduction"] for r in s["per_row"])
         assert s["reduction_worst"] == reds[0] <= s["reduction_p10"] <= s["reduction_median"]
         assert 0.0 <= s["success_proposed"] <= 1.0 and 0.0 <= s["success_mrs"] <= 1.0
+        # the estimate 0.2 s after contact, over the rows' proposed trials, from the trials themselves
+        errs = [abs(t["k_error_at_0_2s"]) for row in doc["rows"] for t in row["results"]["trials"]
+                if t["experiment"] == e and t["method"] == "proposed" and t["k_error_at_0_2s"] is not None]
+        assert s["estimate_trials"] == len(errs) == 32
+        assert s["k_within_5pct"] == sum(x < 0.05 for x in errs) / len(errs)
         for r, row in zip(s["per_row"], doc["rows"], strict=True):
             pats = row["results"]["summary"][e]["truth"]["patterns"]
             assert r["worst_pattern_reduction"] == min(c["reduction"] for c in pats.values())

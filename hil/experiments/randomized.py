@@ -119,14 +119,22 @@ def _q(values: list[float], q: float) -> float:
 
 def summarize_rows(rows: list[RowResult], basis: str = "truth") -> dict:
     """Per experiment: reductions over rows (median, 10th percentile, worst), worst pattern per row,
-    patterns worse than MRS, success rates of MRS and proposed trials."""
+    patterns worse than MRS, success rates of MRS and proposed trials, and how often the proposed
+    trials' estimate 0.2 s after contact has K within 5% and D within 25% of the truth."""
     out: dict = {}
     experiments = rows[0].results.meta["experiments"] if rows else []
     for e in experiments:
         overall, worst_pattern, per_row = [], [], []
         n_worse = 0
         succ = {"mrs": [0, 0], "proposed": [0, 0]}
+        k_err, d_err = [], []   # the estimate 0.2 s after contact, proposed trials
         for rr in rows:
+            for t in rr.results.trials:
+                if t.experiment == e and t.method == "proposed":
+                    if t.k_error_at_0_2s is not None:
+                        k_err.append(abs(t.k_error_at_0_2s))
+                    if t.d_error_at_0_2s is not None:
+                        d_err.append(abs(t.d_error_at_0_2s))
             s = rr.results.summary[e]
             red = s[basis]["all"]["reduction"]
             pats = {k: c["reduction"] for k, c in s[basis]["patterns"].items()}
@@ -154,6 +162,10 @@ def summarize_rows(rows: list[RowResult], basis: str = "truth") -> dict:
             "success_proposed": succ["proposed"][0] / succ["proposed"][1] if succ["proposed"][1] else float("nan"),
             "failed_mrs": succ["mrs"][1] - succ["mrs"][0],
             "failed_proposed": succ["proposed"][1] - succ["proposed"][0],
+            "estimate_trials": len(k_err),
+            "k_within_5pct": float(np.mean(np.array(k_err) < 0.05)) if k_err else float("nan"),
+            "k_error_median": _q(k_err, 50),
+            "d_within_25pct": float(np.mean(np.array(d_err) < 0.25)) if d_err else float("nan"),
             "per_row": per_row,
         }
     return out

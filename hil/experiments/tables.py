@@ -159,15 +159,25 @@ def rate_rows(sweep: list[Results]) -> Rows:
 def randomized_rows(summary: dict) -> Rows:
     """The randomized validation per experiment (hil.experiments.randomized.summarize_rows)."""
     head = ["experiment", "rows", "reduction median", "10th percentile", "worst row", "worst pattern (median row)",
-            "worst pattern (worst row)", "patterns worse than MRS", "success MRS", "success proposed"]
+            "worst pattern (worst row)", "patterns worse than MRS", "success MRS", "success proposed",
+            "K within 5% at 0.2 s", "D within 25%"]
     rows = []
     for e, s in summary.items():
         rows.append([e, str(s["rows"]), _pct(s["reduction_median"]), _pct(s["reduction_p10"]),
                      _pct(s["reduction_worst"]), _pct(s["worst_pattern_reduction_median"]),
                      _pct(s["worst_pattern_reduction_worst"]), str(s["patterns_worse_than_mrs"]),
                      f"{100 * s['success_mrs']:.1f}% ({s['failed_mrs']} failed)",
-                     f"{100 * s['success_proposed']:.1f}% ({s['failed_proposed']} failed)"])
+                     f"{100 * s['success_proposed']:.1f}% ({s['failed_proposed']} failed)",
+                     _share(s.get("k_within_5pct"), s.get("estimate_trials")),
+                     _share(s.get("d_within_25pct"), s.get("estimate_trials"))])
     return head, rows
+
+
+def _share(frac: float | None, n: int | None) -> str:
+    """A fraction of the proposed trials (results files written before it was recorded: n/a)."""
+    if frac is None or n is None or frac != frac:
+        return "n/a"
+    return f"{100 * frac:.1f}% of {n}"
 
 
 def randomized_row_detail(summary: dict) -> Rows:
