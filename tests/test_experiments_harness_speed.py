@@ -84,3 +84,18 @@ def test_run_calls_returns_in_order_from_other_processes():
     assert run_calls([partial(_pid_and, 3)], jobs=2)[0][0] == os.getpid()
     with pytest.raises(RuntimeError, match="figure 2 failed"):
         run_calls([partial(_pid_and, 1), _fails, partial(_pid_and, 2)], jobs=2)
+
+
+def test_reproduce_called_in_process_leaves_the_garbage_collector_alone(tmp_path):
+    """tools.main freezes the collector before the program's exit (QUICK_EXIT_COMMANDS), but
+    a caller's process (this test session) must keep collecting everything."""
+    import gc
+
+    from tools.main import QUICK_EXIT_COMMANDS, main
+
+    assert "reproduce" in QUICK_EXIT_COMMANDS
+    before = gc.get_freeze_count()
+    assert main(["reproduce", "--out", str(tmp_path / "o"), "--experiment", "position", "--patterns", "3",
+                 "--rate-hz", "2000", "--duration-s", "0.5", "--jobs", "1", "--no-figures"]) == 0
+    assert (tmp_path / "o" / "results.json").exists()
+    assert gc.get_freeze_count() == before
