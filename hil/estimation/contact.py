@@ -18,6 +18,12 @@ tangent at the finger's position. The centred sums come from raw moment sums (x^
 beside the window's; a prior C = 0 with the weight of a ``quad_ridge_rad`` spread keeps C
 from fitting noise when the window barely moves.
 
+Friction and the encoder (docs/control.md, items 6 and 7). The RFOB's Coulomb term is put back
+and re-evaluated on the filtered velocity x'_f, and samples where the sign of x'_f is in doubt
+are weighted down (weighted least squares: the ring holds sqrt(w) times each sample, its
+constant column sqrt(w)). The regressors come from the edge-timed encoder position
+(:func:`edge_timed_position`), not from the reading's steps.
+
 M and D from the excitation band. Over the 0.1 s window the slow grasp motion makes x'
 nearly a linear combination of x and the constant, so the window's least squares lets
 K and H absorb damping (bias about D x''/x'; tests/test_estimation_damping_leak.py).
@@ -335,8 +341,8 @@ def edge_timed_position(r, x):
     last two intervals between edges in one direction within a factor of 2 of each other. After a
     reversal, or in stick-slip (a burst across a cell, then a stop: the stiff samples under force
     control), the estimate holds at the crossed boundary instead of running on to the next one.
-    Over slow regular motion it is 3-4 times closer to the finger than the reading
-    (tests/test_estimation_edge_timing.py)."""
+    On a regular slow ramp it is two orders of magnitude closer to the finger than the reading,
+    on a slow wobbling press about 2 times (tests/test_estimation_edge_timing.py)."""
     if r.er_started == 0:
         r.er_started = 1
         r.er_last = x
@@ -380,8 +386,8 @@ def contact_step(r, ring, normal, rhs, work, p0, p1, p2, y, force_nm, position_r
     # The RFOB subtracts Coulomb friction on its pseudo-differentiated velocity, which lags the
     # finger by 1/g: where the finger stops and turns, the sign is wrong for a few ms, a pulse of
     # 2 Fc that the window fits as damping (hil.experiments.error_budget). Put that term back and
-    # subtract the same law on the window's own x'_f instead, whose sign switches in step with
-    # the filtered force's.
+    # subtract the same law on the window's x'_f of the reading instead, whose sign switches in
+    # step with the filtered force's.
     if r.rfob_fc > 0.0:
         a = r.a
         if r.vq_started == 0:
