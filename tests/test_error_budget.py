@@ -24,7 +24,7 @@ def test_the_true_force_finds_k_in_the_fast_closing_and_the_rfob_force_does_not(
     # aligning the torque to the one the amplifier applied recovers little (measured -24.4%)
     assert fits["aligned"]["k_err"] < -0.15
     # the estimator's force (Coulomb on x'_f, weights near standstill, edge-timed regressors)
-    # halves the gap: measured K -12.7%, D 0.0047
+    # halves the gap: measured K -12.9%, D 0.0047
     assert abs(fits["estimator"]["k_err"]) < 0.6 * abs(fits["rfob"]["k_err"])
     assert abs(fits["estimator"]["d"] - 0.004) < 0.8 * abs(fits["rfob"]["d"] - 0.004)
 

@@ -80,8 +80,8 @@ def budget(sample: str, contact: int, at_ms: list[float]) -> list[dict]:
     regressors = {"reading": (p1, p2), "edge-timed": _cascade(x_edge, g, a)[1:]}
     fc, w = obs.rfob_coulomb_friction_nm, obs.friction_smoothing_rad_s
     coulomb_rfob = lowpass(lowpass(fc * np.tanh(log["v_rad_s"] / w), a), a)
-    q1 = regressors["edge-timed"][0]
-    u_doubt = fc * (1.0 - np.tanh(np.abs(p1) / es.friction_doubt_rad_s)) if es.friction_doubt_rad_s > 0 else 0 * p1
+    v_edge = regressors["edge-timed"][0]   # the weights are the estimator's: on the edge-timed x'_f
+    u_doubt = fc * (1.0 - np.tanh(np.abs(v_edge) / es.friction_doubt_rad_s)) if es.friction_doubt_rad_s > 0 else 0 * p1
     weight = es.force_noise_nm ** 2 / (es.force_noise_nm ** 2 + u_doubt ** 2)
     tau = log["tau_ref_nm"]
     # the RFOB used tau_prev; the plant moved under the one before it: less Q (tau_prev - tau_prev2)
@@ -94,7 +94,6 @@ def budget(sample: str, contact: int, at_ms: list[float]) -> list[dict]:
         "estimator": lowpass(log["f_rfob_nm"], a) - rfob_term + coulomb_rfob - fc * np.tanh(p1 / w),
         "true": lowpass(lowpass(log["true_force_nm"], a), a),
     }
-    del q1
     d_true = load_samples()[sample].damping_nms_per_rad
     ev = [e for e in cycles.events(log, RATE_HZ) if e[2] == "contact"]
     if not 0 <= contact < len(ev):
