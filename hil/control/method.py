@@ -144,7 +144,7 @@ def controller_tick(
     f_rfob = observer_step(rfob, r.tau_prev, v)
     x_fb = lowpass_step(fb_x, x_meas_rad)
     f_fb = lowpass_step(fb_f, f_rfob)
-    estimator_step(est, est_ring, est_normal, est_rhs, est_work, x_meas_rad, f_rfob)
+    estimator_step(est, est_ring, est_normal, est_rhs, est_work, x_meas_rad, f_rfob, rfob[0].coulomb_out_nm)
     e = est[0]
     alpha = 1.0
     if r.mode == 3:  # ADAPTIVE: blend A (cols 0-3) and B (cols 4-7), eqs. (10)-(18)

@@ -28,6 +28,7 @@ OBSERVER_DTYPE = np.dtype(
         ("smoothing_rad_s", "f8"),
         ("state", "f8"),
         ("out_nm", "f8"),
+        ("coulomb_out_nm", "f8"),  # the Coulomb part of the friction subtracted this period
     ]
 )
 
@@ -56,10 +57,8 @@ def observer_step(o, tau_applied_nm, velocity_rad_s):
     """Advance one period with the torque applied over it; returns the estimate (Nm)."""
     r = o[0]
     jgv = r.inertia_kgm2 * r.cutoff_rad_s * velocity_rad_s
-    friction = (
-        r.coulomb_nm * math.tanh(velocity_rad_s / r.smoothing_rad_s)
-        + r.viscous_nms_per_rad * velocity_rad_s
-    )
+    r.coulomb_out_nm = r.coulomb_nm * math.tanh(velocity_rad_s / r.smoothing_rad_s)
+    friction = r.coulomb_out_nm + r.viscous_nms_per_rad * velocity_rad_s
     r.state = r.a * r.state + (1.0 - r.a) * (tau_applied_nm + jgv - friction)
     r.out_nm = r.state - jgv
     return r.out_nm

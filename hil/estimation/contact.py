@@ -92,8 +92,6 @@ CONTACT_FIELDS = [
     ("rfob_fc", "f8"),           # the RFOB's Coulomb friction (N m) and its smoothing (rad/s)
     ("rfob_w", "f8"),
     ("cq1", "f8"), ("cq2", "f8"),  # Q and Q^2 of the RFOB's Coulomb term
-    ("vq", "f8"), ("vq_prev", "f8"),  # the RFOB's pseudo-differentiated velocity, the last position
-    ("vq_started", "i8"),
     ("inv_period", "f8"),
     ("enc_step", "f8"),          # encoder step (rad): the regressors' position is edge-timed; 0: off
     ("er_started", "i8"), ("er_k", "i8"), ("er_tick", "i8"), ("er_dir", "i8"),
@@ -375,7 +373,7 @@ def edge_timed_position(r, x):
 
 
 @njit(cache=True)
-def contact_step(r, ring, normal, rhs, work, p0, p1, p2, y, force_nm, position_rad):
+def contact_step(r, ring, normal, rhs, work, p0, p1, p2, y, force_nm, position_rad, rfob_coulomb_nm):
     """The ``contact`` method, one filtered sample; returns the status (impedance's codes)."""
     r.restarted = 0
     # The RFOB differentiates a pseudo-differentiated velocity (s Q x), so its output is not
@@ -389,13 +387,9 @@ def contact_step(r, ring, normal, rhs, work, p0, p1, p2, y, force_nm, position_r
     # subtract the same law on the window's x'_f of the reading instead, whose sign switches in
     # step with the filtered force's.
     if r.rfob_fc > 0.0:
+        # the RFOB's own term (hil.control.observers), through its Q and then the estimator's
         a = r.a
-        if r.vq_started == 0:
-            r.vq_prev = position_rad
-            r.vq_started = 1
-        r.vq = a * r.vq + (1.0 - a) * (position_rad - r.vq_prev) * r.inv_period
-        r.vq_prev = position_rad
-        r.cq1 = a * r.cq1 + (1.0 - a) * r.rfob_fc * math.tanh(r.vq / r.rfob_w)
+        r.cq1 = a * r.cq1 + (1.0 - a) * rfob_coulomb_nm
         r.cq2 = a * r.cq2 + (1.0 - a) * r.cq1
         y = y + r.cq2 - r.rfob_fc * math.tanh(p1 / r.rfob_w)
     if r.enc_step > 0.0:

@@ -98,8 +98,9 @@ class EstimatorBuffers:
 
 
 @njit(cache=True)
-def estimator_step(e, ring, normal, rhs, work, position_rad, force_nm):
-    """Take one sample of (position, RFOB force); update the estimate. Returns status."""
+def estimator_step(e, ring, normal, rhs, work, position_rad, force_nm, rfob_coulomb_nm):
+    """Take one sample of (position, RFOB force, and the Coulomb friction the RFOB subtracted
+    in it: the contact method re-evaluates that term); update the estimate. Returns status."""
     r = e[0]
     if not (math.isfinite(position_rad) and math.isfinite(force_nm)):
         r.n_rejected += 1
@@ -115,7 +116,7 @@ def estimator_step(e, ring, normal, rhs, work, position_rad, force_nm):
     p2 = r.y2  # x_f
     y = r.ff
     if r.method == METHOD_CONTACT:
-        return contact_step(r, ring, normal, rhs, work, p0, p1, p2, y, force_nm, position_rad)
+        return contact_step(r, ring, normal, rhs, work, p0, p1, p2, y, force_nm, position_rad, rfob_coulomb_nm)
     window_add(r, ring, normal, rhs, p0, p1, p2, y)
     if r.count < r.n_window:
         r.status = STATUS_WARMING_UP
@@ -150,9 +151,9 @@ class ImpedanceEstimator:
                  method: str = "paper", **contact):
         self.buf = EstimatorBuffers(cutoff_rad_s, window_s, period_s, min_relative_pivot, method, **contact)
 
-    def step(self, position_rad: float, force_nm: float) -> int:
+    def step(self, position_rad: float, force_nm: float, rfob_coulomb_nm: float = 0.0) -> int:
         b = self.buf
-        return estimator_step(b.rec, b.ring, b.normal, b.rhs, b.work, position_rad, force_nm)
+        return estimator_step(b.rec, b.ring, b.normal, b.rhs, b.work, position_rad, force_nm, rfob_coulomb_nm)
 
     @property
     def estimate(self) -> tuple[float, float, float, float]:
