@@ -48,6 +48,7 @@ from hil.estimation.window import (
     STATUS_NONFINITE_RESULT,
     STATUS_OK,
     STATUS_WARMING_UP,
+    cascade_step,
     refresh_sums,
     solve_scaled_cholesky,
     window_add_scaled,
@@ -396,13 +397,7 @@ def contact_step(r, ring, normal, rhs, work, p0, p1, p2, y, force_nm, position_r
         # the regressors from the edge-timed position: the encoder's steps in x'_f and x_f dilute
         # D toward zero and bias K (errors in the variables). The corrections above stay on the
         # reading: they undo what the RFOB computed from it.
-        xr = edge_timed_position(r, position_rad)
-        a = r.a
-        r.z1 = a * r.z1 + (1.0 - a) * xr
-        r.z2 = a * r.z2 + (1.0 - a) * r.z1
-        p0 = r.g * r.g * (xr - 2.0 * r.z1 + r.z2)
-        p1 = r.g * (r.z1 - r.z2)
-        p2 = r.z2
+        r.z1, r.z2, p0, p1, p2 = cascade_step(r.a, r.g, edge_timed_position(r, position_rad), r.z1, r.z2)
     if detect_contact(r, force_nm):
         _restart(r, ring, normal, rhs, _onset_samples(r, ring) if r.in_contact == 1 else 0)
         r.step_run = 0

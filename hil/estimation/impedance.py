@@ -33,6 +33,7 @@ from hil.estimation.window import (
     STATUS_NONFINITE_RESULT,
     STATUS_OK,
     STATUS_WARMING_UP,
+    cascade_step,
     solve_scaled_cholesky,
     window_add,
 )
@@ -107,13 +108,8 @@ def estimator_step(e, ring, normal, rhs, work, position_rad, force_nm, rfob_coul
         r.status = STATUS_NONFINITE_INPUT
         return r.status
     a = r.a
-    g = r.g
-    r.y1 = a * r.y1 + (1.0 - a) * position_rad
-    r.y2 = a * r.y2 + (1.0 - a) * r.y1
+    r.y1, r.y2, p0, p1, p2 = cascade_step(a, r.g, position_rad, r.y1, r.y2)  # x''_f, x'_f, x_f
     r.ff = a * r.ff + (1.0 - a) * force_nm
-    p0 = g * g * (position_rad - 2.0 * r.y1 + r.y2)  # x''_f
-    p1 = g * (r.y1 - r.y2)  # x'_f
-    p2 = r.y2  # x_f
     y = r.ff
     if r.method == METHOD_CONTACT:
         return contact_step(r, ring, normal, rhs, work, p0, p1, p2, y, force_nm, position_rad, rfob_coulomb_nm)

@@ -17,6 +17,16 @@ STATUS_NONFINITE_RESULT = 4
 
 
 @njit(cache=True)
+def cascade_step(a, g, x, y1, y2):
+    """One sample of the Q(s)^2 cascade y1 = Q x, y2 = Q y1 (pole ``a``, cutoff ``g``) and the
+    regressors it gives exactly: (y1, y2, x''_f, x'_f, x_f) with x_f = y2, x'_f = g (y1 - y2),
+    x''_f = g^2 (x - 2 y1 + y2) (hil.estimation.impedance's docstring)."""
+    y1 = a * y1 + (1.0 - a) * x
+    y2 = a * y2 + (1.0 - a) * y1
+    return y1, y2, g * g * (x - 2.0 * y1 + y2), g * (y1 - y2), y2
+
+
+@njit(cache=True)
 def refresh_sums(ring, count, normal, rhs):
     normal[:, :] = 0.0
     rhs[:] = 0.0

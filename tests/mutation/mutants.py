@@ -110,7 +110,7 @@ MUTANTS: tuple[Mutant, ...] = (
            EQUATIONS, "issue: the drift test ended on an exact recompute", ci=True),
     Mutant("estimator-rhs-downdate-sign", EST_WINDOW, "rhs[2] -= q2 * qy", "rhs[2] += q2 * qy", EQUATIONS,
            "running sum of the K column's right-hand side"),
-    Mutant("estimator-velocity-regressor-sign", EST, "p1 = g * (r.y1 - r.y2)", "p1 = g * (r.y2 - r.y1)",
+    Mutant("estimator-velocity-regressor-sign", EST_WINDOW, "g * (y1 - y2), y2", "g * (y2 - y1), y2",
            EQUATIONS, "x'_f of the filter cascade (D column)"),
     Mutant("estimator-force-unfiltered", EST, "r.ff = a * r.ff + (1.0 - a) * force_nm", "r.ff = force_nm",
            EQUATIONS, "the force needs the same Q(s) as the position"),
