@@ -34,6 +34,7 @@ from numba import njit
 from hil.control.config import load_gains, with_estimator
 from hil.estimation.contact import edge_timed_position
 from hil.estimation.impedance import EstimatorBuffers
+from hil.estimation.window import cascade_step
 from hil.experiments import cycles
 from hil.experiments.reconvergence import cycle_replay_log
 from hil.sim.samples import load_samples
@@ -57,10 +58,19 @@ def _edge_timed(rec, readings, out):
         out[i] = edge_timed_position(rec[0], readings[i])
 
 
+@njit(cache=True)
+def _cascade_into(x, g, a, p0, p1, p2):
+    y1 = x[0]
+    y2 = x[0]
+    for i in range(x.shape[0]):
+        y1, y2, p0[i], p1[i], p2[i] = cascade_step(a, g, x[i], y1, y2)
+
+
 def _cascade(x: np.ndarray, g: float, a: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    y1 = lowpass(x, a)
-    y2 = lowpass(y1, a)
-    return g * g * (x - 2.0 * y1 + y2), g * (y1 - y2), y2
+    """(x''_f, x'_f, x_f) of a whole signal: the estimator's own cascade step, started at x[0]."""
+    p0, p1, p2 = np.empty_like(x), np.empty_like(x), np.empty_like(x)
+    _cascade_into(x, g, a, p0, p1, p2)
+    return p0, p1, p2
 
 
 def budget(sample: str, contact: int, at_ms: list[float]) -> list[dict]:
