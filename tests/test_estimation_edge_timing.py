@@ -1,16 +1,16 @@
-"""The contact estimator's edge-timed position (hil.estimation.contact.edge_timed_position):
-between encoder edges the finger moves on at the edge-to-edge velocity while the motion is
-regular, inside the reading's cell, and holds at the crossed boundary otherwise."""
+"""The contact estimator's edge-timed position (hil.estimation.contact.edge_timed_position, run
+here over a series by edge_timed_series): between encoder edges the finger moves on at the
+edge-to-edge velocity while the motion is regular, inside the reading's cell, and holds at the
+crossed boundary otherwise."""
 
 from __future__ import annotations
 
 import math
 
 import numpy as np
-from numba import njit
 
 from hil.control.config import load_gains
-from hil.estimation.contact import edge_timed_position
+from hil.estimation.contact import edge_timed_series
 from hil.estimation.impedance import EstimatorBuffers
 from hil.sim.plant import load_plant_config
 
@@ -18,18 +18,12 @@ RATE_HZ = 10_000.0
 STEP_RAD = load_plant_config().motor.joint_rad_per_count
 
 
-@njit
-def _run(rec, readings, out):
-    for i in range(readings.shape[0]):
-        out[i] = edge_timed_position(rec[0], readings[i])
-
-
 def _refined(x_true: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     es = load_gains().estimator.model_copy(update={"method": "contact"})
     buf = EstimatorBuffers(800.0, 0.1, 1 / RATE_HZ, 1e-9, "contact", **es.contact_settings())
     readings = np.floor(x_true / STEP_RAD) * STEP_RAD      # the simulated encoder's quantization
     out = np.zeros_like(x_true)
-    _run(buf.rec, readings, out)
+    edge_timed_series(buf.rec, readings, out)
     return readings, out
 
 

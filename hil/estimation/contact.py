@@ -374,6 +374,14 @@ def edge_timed_position(r, x):
 
 
 @njit(cache=True)
+def edge_timed_series(rec, readings, out):
+    """:func:`edge_timed_position` over a whole series of readings into ``out`` (offline use:
+    studies and tests), on the estimator record ``rec`` (a one-row array)."""
+    for i in range(readings.shape[0]):
+        out[i] = edge_timed_position(rec[0], readings[i])
+
+
+@njit(cache=True)
 def contact_step(r, ring, normal, rhs, work, p0, p1, p2, y, force_nm, position_rad, rfob_coulomb_nm):
     """The ``contact`` method, one filtered sample; returns the status (impedance's codes)."""
     r.restarted = 0

@@ -32,7 +32,7 @@ import numpy as np
 from numba import njit
 
 from hil.control.config import load_gains, with_estimator
-from hil.estimation.contact import edge_timed_position
+from hil.estimation.contact import edge_timed_series
 from hil.estimation.impedance import EstimatorBuffers
 from hil.estimation.window import cascade_step
 from hil.experiments import cycles
@@ -50,12 +50,6 @@ def lowpass(u: np.ndarray, a: float) -> np.ndarray:
         s = a * s + (1.0 - a) * v
         y[i] = s
     return y
-
-
-@njit(cache=True)
-def _edge_timed(rec, readings, out):
-    for i in range(readings.shape[0]):
-        out[i] = edge_timed_position(rec[0], readings[i])
 
 
 @njit(cache=True)
@@ -86,7 +80,7 @@ def budget(sample: str, contact: int, at_ms: list[float]) -> list[dict]:
     rfob_term = j_rfob * (p0 - lowpass(p0, a))
     buf = EstimatorBuffers(g, es.window_s, 1.0 / RATE_HZ, es.min_relative_pivot, "contact", **es.contact_settings())
     x_edge = np.zeros_like(x)
-    _edge_timed(buf.rec, x, x_edge)
+    edge_timed_series(buf.rec, x, x_edge)
     regressors = {"reading": (p1, p2), "edge-timed": _cascade(x_edge, g, a)[1:]}
     fc, w = obs.rfob_coulomb_friction_nm, obs.friction_smoothing_rad_s
     coulomb_rfob = lowpass(lowpass(fc * np.tanh(log["v_rad_s"] / w), a), a)
