@@ -77,9 +77,10 @@ MAX_CATCH_UP_S = 0.5
 # The watchdog removes the torque this much before its timeout runs out, so that the torque
 # is off by the timeout, the latency of the check included (inclusive bound). It covers a
 # check that comes up to 0.1 period (1 kHz) late because the process was off the CPU, which
-# the link-loss test still counts as scheduled, plus 150 us of a check gap spent on the
-# CPU (measured in the final spin: 4-17 us typically, 124 us at worst; docs/runtime.md).
-WATCHDOG_LEAD_S = 250e-6
+# the link-loss test still counts as scheduled, plus 400 us of a check gap spent on the
+# CPU: typically 4-40 us, but 124 us and once 249 us (a CI run, 5.018 ms with the 250 us
+# lead this replaced) with the process on the CPU all along (docs/runtime.md).
+WATCHDOG_LEAD_S = 500e-6
 # SIM_MUTE_AFTER_COMMANDS: how long the device stays silent.
 SIM_MUTE_S = 0.3
 # Encoder-fault detection: count frozen while this much torque is applied ...
