@@ -97,8 +97,10 @@ def session(firmware: str) -> list[tuple[float, str, str]]:
     state(StateCommand.FAULT_RESET)
     state(StateCommand.ENABLE)
     cyclic(10, 0.02)
-    pump(0.0035)
-    pump(0.0035)  # 8 ms without a command: the 5 ms watchdog trips (off any boundary)
+    # 4 ms without a command: neither trips (the Python amplifier trips WATCHDOG_LEAD_S, 0.5 ms,
+    # before the timeout, the C core's hardware timer at it); 8 ms: both have tripped, in one poll
+    pump(0.003)
+    pump(0.004)
     state(StateCommand.FAULT_RESET)
     state(StateCommand.ENABLE)
     cyclic(200, 0.05)  # the encoder freezes at device time 0.40 s: ENCODER_FAULT 20 ms later

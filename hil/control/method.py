@@ -42,6 +42,7 @@ from hil.control.filters import lowpass_step, make_lowpass, make_pseudodiff, pse
 from hil.control.handover import HANDOVER_FIELDS, handover_step, init_handover
 from hil.control.law import force_reference_nm
 from hil.control.observers import make_observer, observer_step
+from hil.control.tickstate import make_tick_state
 from hil.errors import UsageError
 from hil.estimation.impedance import STATUS_OK, EstimatorBuffers, estimator_step
 from hil.safety.config import LimitsConfig
@@ -293,6 +294,17 @@ class Controller:
             self.estimator.rec, self.estimator.ring, self.estimator.normal, self.estimator.rhs,
             self.estimator.work, self.alpha, self.out,
         )
+        self._state = make_tick_state(*self._args)
+
+    def __getstate__(self) -> dict:
+        # the compiled TickState cannot be copied or pickled: it is rebuilt on the copied records
+        state = self.__dict__.copy()
+        del state["_state"]
+        return state
+
+    def __setstate__(self, state: dict) -> None:
+        self.__dict__.update(state)
+        self._state = make_tick_state(*self._args)
 
     @staticmethod
     def _complete(setting: str, demo_a: Demonstration | None) -> int:
@@ -378,4 +390,12 @@ class Controller:
         if self._tick >= self.n_ticks:
             raise UsageError(f"command exhausted after {self.n_ticks} ticks")
         self._tick += 1
-        return controller_tick(*self._args, position_rad)
+        return controller_step(self._state, position_rad)
+
+
+@njit(cache=True)
+def controller_step(s, x_meas_rad):
+    """:func:`controller_tick` on a :class:`hil.control.tickstate.TickState` (one argument to unbox)."""
+    return controller_tick(s.c, s.table, s.vel, s.acc, s.err, s.fb_x, s.fb_f, s.dob, s.rfob, s.exc,
+                           s.exc_ring, s.omega, s.est, s.est_ring, s.est_normal, s.est_rhs, s.est_work,
+                           s.al, s.out, x_meas_rad)
