@@ -135,11 +135,25 @@ def test_force_cycle_reconverges_within_20_ms_median_40_ms_worst_on_the_samples_
     soft springs 11.6 / 12.3, hard springs 11.2 / 12.1, erasers 10.4 / 11.7. Before the Coulomb term
     was taken on the window's own x'_f and the samples near standstill weighted down, balloons
     took 51.7 / 54.6 ms, puffs 18.8 / 49.0, hard springs 10.4 / 43.8, erasers 9.6 / 40.9 ms. Wood
-    blocks (35.2 / 41.4 ms) still miss (docs/control.md)."""
+    blocks (32.9 / 42.0 ms) still miss (docs/control.md)."""
     t_ms = _reconvergence_ms("contact", sample, "force")
     assert len(t_ms) == 5
     assert np.median(t_ms) <= 20.0
     assert t_ms.max() <= 40.0
+
+
+@pytest.mark.slow
+@pytest.mark.timeout(900)
+def test_the_contact_window_keeps_wood_blocks_closing_through_the_hold():
+    """Wood blocks' force cycle: in the hold the finger stands still for tens of ms at a time, and
+    a window of the paper's 0.1 s slides the closing out: K wanders over 10% off late in the fifth
+    grasp (measured 42.0 32.9 25.3 22.5 194.6 ms). The contact window (0.15 s) keeps it: measured
+    42.0 32.9 25.3 22.5 33.3 ms. Still over the issue's 20 ms median (docs/control.md)."""
+    t_ms = _reconvergence_ms("contact", "wood_blocks", "force")
+    assert len(t_ms) == 5
+    assert t_ms.max() <= 50.0
+    t_short = _reconvergence_ms("contact", "wood_blocks", "force", contact_window_s=0.1)
+    assert t_short.max() >= 100.0
 
 
 @pytest.mark.slow

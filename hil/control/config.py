@@ -53,6 +53,9 @@ class EstimatorConfig(StrictModel):
     # detected contact and release, M and D from the excitation band (hil.estimation.contact).
     method: Literal["paper", "contact"] = "contact"
     window_s: float = Field(0.1, gt=0, le=10)
+    # the contact method's window (it grows from each restart up to this, then slides): longer
+    # than the paper's so that a hold without motion keeps the closing's samples (docs/control.md)
+    contact_window_s: float = Field(0.15, gt=0, le=10)
     # Smallest accepted pivot of the Jacobi-scaled normal matrix (1 = orthogonal regressors).
     min_relative_pivot: float = Field(1e-9, gt=0, lt=1)
     # contact method: detection on the RFOB force (hysteresis), then a window growing from
@@ -90,6 +93,11 @@ class EstimatorConfig(StrictModel):
     # the encoder's step at the joint (rad; configs/motor.toml: 2 pi / (counts x gear)): the
     # regressors use the edge-timed position (hil.estimation.contact); 0: the reading as it is
     encoder_step_rad: float = Field(3.1028e-4, ge=0, le=1)
+
+    @property
+    def fit_window_s(self) -> float:
+        """The window the chosen method fits: window_s (paper) or contact_window_s (contact)."""
+        return self.contact_window_s if self.method == "contact" else self.window_s
 
     def contact_settings(self) -> dict:
         """The keyword settings of hil.estimation.contact.init_contact (contact method only)."""
@@ -158,10 +166,11 @@ class GainsConfig(StrictModel):
                 f"loop rate {rate_hz:g} Hz: excitation up to {f_max:g} Hz needs >= 5 samples "
                 f"a period, i.e. a rate >= {5 * f_max:g} Hz"
             )
-        for name, window in (("estimator", self.estimator.window_s), ("excitation", self.excitation.window_s)):
+        est_key = "estimator.contact_window_s" if self.estimator.method == "contact" else "estimator.window_s"
+        for name, window in ((est_key, self.estimator.fit_window_s), ("excitation.window_s", self.excitation.window_s)):
             if window * rate_hz < 8:
                 raise ConfigError(
-                    f"loop rate {rate_hz:g} Hz: {name}.window_s = {window:g} s holds fewer than "
+                    f"loop rate {rate_hz:g} Hz: {name} = {window:g} s holds fewer than "
                     f"8 samples"
                 )
         bad = set(self.excitation.modes) - {"position", "force", "mrs", "adaptive"}

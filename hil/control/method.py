@@ -277,7 +277,7 @@ class Controller:
             contact["rfob_inertia_kgm2"] = obs.nominal_inertia_kgm2 + obs.rfob_inertia_error_kgm2
             contact["rfob_coulomb_nm"] = obs.rfob_coulomb_friction_nm
             contact["rfob_smoothing_rad_s"] = obs.friction_smoothing_rad_s
-        self.estimator = EstimatorBuffers(g, es.window_s, period_s, es.min_relative_pivot, es.method, **contact)
+        self.estimator = EstimatorBuffers(g, es.fit_window_s, period_s, es.min_relative_pivot, es.method, **contact)
         ad = gains.adaptation
         self.alpha = make_alpha(
             ad.den_min, ad.alpha_min, ad.alpha_max, method=ad.method, period_s=period_s,

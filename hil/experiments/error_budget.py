@@ -78,7 +78,7 @@ def budget(sample: str, contact: int, at_ms: list[float]) -> list[dict]:
     x = log["x_meas_rad"]
     p0, p1, p2 = _cascade(x, g, a)
     rfob_term = j_rfob * (p0 - lowpass(p0, a))
-    buf = EstimatorBuffers(g, es.window_s, 1.0 / RATE_HZ, es.min_relative_pivot, "contact", **es.contact_settings())
+    buf = EstimatorBuffers(g, es.fit_window_s, 1.0 / RATE_HZ, es.min_relative_pivot, "contact", **es.contact_settings())
     x_edge = np.zeros_like(x)
     edge_timed_series(buf.rec, x, x_edge)
     regressors = {"reading": (p1, p2), "edge-timed": _cascade(x_edge, g, a)[1:]}

@@ -7,7 +7,7 @@ Table 2's sponges, run for 1 s; the compiled loop below is the harness's (contro
 plant_step) except that it can feed the controller the true finger angle instead of the encoder's
 quantized one, which is the point of the study.
 
-Run: .venv/bin/python -m hil.experiments.estimator_study [--rows 3 --sample-seed 7] [--estimator paper]
+Run: .venv/bin/python -m hil.experiments.estimator_study [--rows 3 --sample-seed 7] [--estimator paper] [--gains FILE]
      [--separate-md] [--set KEY=VALUE ...]
 """
 
@@ -24,6 +24,7 @@ from numba import njit
 from hil.control.commands import paper_force_command, paper_position_command
 from hil.control.config import GainsConfig, load_gains
 from hil.control.method import Controller, ControlMode, controller_tick
+from hil.errors import HilError
 from hil.experiments.randomized import draw_rows
 from hil.experiments.trial import run_direct
 from hil.sim.plant import SimulatedGripper, load_plant_config, plant_measured_position, plant_step
@@ -47,6 +48,7 @@ def _loop(n, plant, quantized, k_est, k_true, d_est, c, table, vel, acc, err, fb
 
 
 ESTIMATOR_SETTINGS: dict = {}   # extra estimator settings for the whole study (--separate-md)
+GAINS_PATH: Path | None = None  # --gains: another gains file for the whole study
 
 
 def _scaled(g: GainsConfig, scale: float, method: str | None = None) -> GainsConfig:
@@ -62,7 +64,7 @@ def _scaled(g: GainsConfig, scale: float, method: str | None = None) -> GainsCon
 def errors(sample: Sample, experiment: str, scale: float, quantized: bool, rate_hz: float = 10_000.0,
            method: str | None = None) -> tuple:
     """(K error, D error) 0.2 s into an MRS replay; ``method`` the estimator (default: configs/gains.toml's)."""
-    g = _scaled(load_gains(), scale, method)
+    g = _scaled(load_gains(GAINS_PATH), scale, method)
     plant = load_plant_config()
     demo_sample = load_samples()["sponges"]
     if experiment == "position":
@@ -116,6 +118,8 @@ def main() -> None:
     ap.add_argument("--rows", type=int, default=3)
     ap.add_argument("--sample-seed", type=int, default=7)
     ap.add_argument("--json", type=Path, default=None)
+    ap.add_argument("--gains", type=Path, default=None,
+                    help="gains file (default: configs/gains.toml), e.g. with the plant's friction in [observer]")
     ap.add_argument("--estimator", choices=("paper", "contact"), default=None,
                     help="estimator.method (default: configs/gains.toml's)")
     ap.add_argument("--separate-md", action="store_true",
@@ -123,6 +127,12 @@ def main() -> None:
     ap.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
                     help="an [estimator] setting for the whole study, e.g. md_skip_s=0.1 (repeatable)")
     args = ap.parse_args()
+    global GAINS_PATH
+    GAINS_PATH = args.gains
+    try:
+        load_gains(GAINS_PATH)
+    except HilError as exc:
+        raise SystemExit(f"estimator_study: {exc}") from None
     if args.separate_md:
         ESTIMATOR_SETTINGS["separate_md"] = True
     for item in args.set:
