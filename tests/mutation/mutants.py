@@ -230,4 +230,14 @@ MUTANTS: tuple[Mutant, ...] = (
     Mutant("buslog-replay-sends-early", "hil/recording/buslog_replay.py",
            "            if left <= 0:\n", "            if left <= 0.002:\n",
            ("tests/test_buslog_replay.py",), "no frame before its recorded offset"),
+    # --- the compiled tick's one-argument call, the contact window
+    Mutant("tickstate-not-rebuilt-on-copy", "hil/control/method.py",
+           "        self.__dict__.update(state)\n        self._state = make_tick_state(*self._args)",
+           "        self.__dict__.update(state)",
+           ("tests/test_control_tickstate.py",),
+           "a copied controller steps on its own records (the runtime's warm-up steps a copy)"),
+    Mutant("contact-window-is-the-papers", "hil/control/config.py",
+           'return self.contact_window_s if self.method == "contact" else self.window_s',
+           "return self.window_s", ("tests/test_runtime_stop_reasons.py", "tests/test_estimation_contact.py"),
+           "the contact method fits its own 0.15 s window (a hold keeps the closing's samples)"),
 )
