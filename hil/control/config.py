@@ -95,9 +95,14 @@ class EstimatorConfig(StrictModel):
     encoder_step_rad: float = Field(3.1028e-4, ge=0, le=1)
 
     @property
+    def fit_window_key(self) -> str:
+        """The setting that holds the chosen method's window: window_s (paper) or contact_window_s."""
+        return "contact_window_s" if self.method == "contact" else "window_s"
+
+    @property
     def fit_window_s(self) -> float:
-        """The window the chosen method fits: window_s (paper) or contact_window_s (contact)."""
-        return self.contact_window_s if self.method == "contact" else self.window_s
+        """The window the chosen method fits (s)."""
+        return getattr(self, self.fit_window_key)
 
     def contact_settings(self) -> dict:
         """The keyword settings of hil.estimation.contact.init_contact (contact method only)."""
@@ -166,7 +171,7 @@ class GainsConfig(StrictModel):
                 f"loop rate {rate_hz:g} Hz: excitation up to {f_max:g} Hz needs >= 5 samples "
                 f"a period, i.e. a rate >= {5 * f_max:g} Hz"
             )
-        est_key = "estimator.contact_window_s" if self.estimator.method == "contact" else "estimator.window_s"
+        est_key = "estimator." + self.estimator.fit_window_key
         for name, window in ((est_key, self.estimator.fit_window_s), ("excitation.window_s", self.excitation.window_s)):
             if window * rate_hz < 8:
                 raise ConfigError(

@@ -237,7 +237,7 @@ MUTANTS: tuple[Mutant, ...] = (
            ("tests/test_control_tickstate.py",),
            "a copied controller steps on its own records (the runtime's warm-up steps a copy)"),
     Mutant("contact-window-is-the-papers", "hil/control/config.py",
-           'return self.contact_window_s if self.method == "contact" else self.window_s',
-           "return self.window_s", ("tests/test_runtime_stop_reasons.py", "tests/test_estimation_contact.py"),
+           'return "contact_window_s" if self.method == "contact" else "window_s"',
+           'return "window_s"', ("tests/test_runtime_stop_reasons.py", "tests/test_estimation_contact.py"),
            "the contact method fits its own 0.15 s window (a hold keeps the closing's samples)"),
 )
