@@ -30,11 +30,15 @@ def test_the_true_force_finds_k_in_the_fast_closing_and_the_rfob_force_does_not(
 
 
 @pytest.mark.parametrize("module, args, message", [
-    ("error_budget", ["--at-ms", "abc"], "error: --at-ms 'abc': comma-separated milliseconds"),
-    ("error_budget", ["--at-ms", "0"], "error: --at-ms: each instant must be in (0, 250] ms"),
-    ("error_budget", ["--contact", "99"], "error: sample 'balloons' has 5 contacts in the replay, not 100"),
-    ("reconvergence", ["--seeds", "1-3"], "error: --seeds '1-3': pairs DEMO:REPLAY of integers, comma-separated"),
-    ("reconvergence", ["--seeds", "1:2:3"], "error: --seeds '1:2:3': pairs DEMO:REPLAY of integers, comma-separated"),
+    ("error_budget", ["--at-ms", "abc"], "error: argument --at-ms: each must be a finite number >= 3 and <= 250, "
+     "got 'abc' (see 'python -m hil.experiments.error_budget --help')"),
+    ("error_budget", ["--at-ms", "0"], "error: argument --at-ms: each must be a finite number >= 3 and <= 250, "
+     "got '0' (see 'python -m hil.experiments.error_budget --help')"),
+    ("error_budget", ["--contact", "99"], "error: --contact 99: sample 'balloons' has 5 contacts in the replay (0..4)"),
+    ("reconvergence", ["--seeds", "1-3"], "error: argument --seeds: expected pairs DEMO:REPLAY of integers "
+     "0..4294967295, comma-separated, got '1-3' (see 'python -m hil.experiments.reconvergence --help')"),
+    ("reconvergence", ["--seeds", "1:2:3"], "error: argument --seeds: expected pairs DEMO:REPLAY of integers "
+     "0..4294967295, comma-separated, got '1:2:3' (see 'python -m hil.experiments.reconvergence --help')"),
 ])
 def test_bad_options_of_the_studies_end_in_one_line(module, args, message):
     p = subprocess.run([sys.executable, "-m", f"hil.experiments.{module}", *args], capture_output=True, text=True,

@@ -7,7 +7,7 @@ import math
 from pathlib import Path
 from typing import Literal
 
-from pydantic import Field
+from pydantic import Field, ValidationError
 
 from hil.config import CONFIG_DIR, StrictModel, load
 from hil.control.handover import HandoverConfig
@@ -197,10 +197,12 @@ def with_estimator(gains: GainsConfig, method: str | None, **settings) -> GainsC
     update = dict(settings) if method is None else {**settings, "method": method}
     try:
         est = EstimatorConfig.model_validate({**gains.estimator.model_dump(), **update})
-    except ValueError as exc:   # pydantic's ValidationError: one line naming the choices
-        lines = str(exc).splitlines()
-        msg = lines[2].strip() if len(lines) > 2 else str(exc)
-        raise UsageError(f"estimator {method!r}: {msg}") from None
+    except ValidationError as exc:   # one line: the first bad setting and what it must be
+        e = exc.errors()[0]
+        where = ".".join(map(str, e["loc"]))
+        got = "" if e["type"] == "extra_forbidden" else f", got {e['input']!r}"
+        msg = "not an [estimator] setting" if e["type"] == "extra_forbidden" else e["msg"]
+        raise UsageError(f"estimator {method!r}: {where}: {msg}{got}") from None
     return gains.model_copy(update={"estimator": est})
 
 

@@ -27,16 +27,20 @@ from __future__ import annotations
 
 import argparse
 import math
+import sys
 
 import numpy as np
 from numba import njit
 
+from hil.argtypes import OneLineParser, int_range
 from hil.control.config import load_gains, with_estimator
+from hil.errors import UsageError
 from hil.estimation.contact import edge_timed_series
 from hil.estimation.impedance import EstimatorBuffers
 from hil.estimation.window import cascade_step
 from hil.experiments import cycles
 from hil.experiments.reconvergence import cycle_replay_log
+from hil.experiments.study_cli import float_list, run_study
 from hil.sim.samples import load_samples
 
 RATE_HZ = 10_000.0
@@ -101,7 +105,8 @@ def budget(sample: str, contact: int, at_ms: list[float]) -> list[dict]:
     d_true = load_samples()[sample].damping_nms_per_rad
     ev = [e for e in cycles.events(log, RATE_HZ) if e[2] == "contact"]
     if not 0 <= contact < len(ev):
-        raise SystemExit(f"error: sample {sample!r} has {len(ev)} contacts in the replay, not {contact + 1}")
+        raise UsageError(f"--contact {contact}: sample {sample!r} has {len(ev)} contacts in the replay "
+                         f"(0..{len(ev) - 1})")
     i0 = ev[contact][0]
     out = []
     for t_ms in at_ms:
@@ -124,23 +129,28 @@ def budget(sample: str, contact: int, at_ms: list[float]) -> list[dict]:
     return out
 
 
-def main() -> None:
-    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+def build_parser() -> argparse.ArgumentParser:
+    ap = OneLineParser(prog="python -m hil.experiments.error_budget", description=__doc__,
+                       formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--sample", default="balloons", choices=sorted(load_samples()))
-    ap.add_argument("--contact", type=int, default=2, help="which contact of the replay (0 = the first)")
-    ap.add_argument("--at-ms", default="10,25,35,45,55", help="instants after the onset, comma-separated")
-    a = ap.parse_args()
-    try:
-        at_ms = [float(t) for t in a.at_ms.split(",")]
-    except ValueError:
-        raise SystemExit(f"error: --at-ms {a.at_ms!r}: comma-separated milliseconds") from None
-    if any(not (0.0 < t <= 250.0) for t in at_ms):
-        raise SystemExit("error: --at-ms: each instant must be in (0, 250] ms")
+    ap.add_argument("--contact", type=int_range(0, 1000), default=2, help="which contact of the replay (0 = the first)")
+    ap.add_argument("--at-ms", type=float_list(3, 250), default=[10.0, 25.0, 35.0, 45.0, 55.0],
+                    help="instants after the onset (ms), comma-separated, each 3..250 (the fits start at 2 ms)")
+    return ap
+
+
+def main(argv: list[str] | None = None) -> int:
+    a = build_parser().parse_args(argv)
+    return run_study(lambda: _table(a))
+
+
+def _table(a: argparse.Namespace) -> None:
     d_true = load_samples()[a.sample].damping_nms_per_rad
+    rows = budget(a.sample, a.contact, a.at_ms)
     print(f"{a.sample}, contact {a.contact}: true D {d_true:.4f} N m s/rad")
     print("| after onset | x' (rad/s) | K online | force | D free: K err, D | D fixed at truth: K err |")
     print("| --- | --- | --- | --- | --- | --- |")
-    for r in budget(a.sample, a.contact, at_ms):
+    for r in rows:
         for name, f in r["fits"].items():
             k_online = 100 * (r["k_online"] / r["k_true"] - 1)
             print(f"| {r['t_ms']:g} ms | {r['v_rad_s']:.2f} | {k_online:+.1f}% | {name} | "
@@ -148,4 +158,4 @@ def main() -> None:
 
 
 if __name__ == "__main__":
-    main()
+    sys.exit(main())

@@ -15,17 +15,18 @@ from __future__ import annotations
 
 import argparse
 import json
-import tomllib
+import sys
 from pathlib import Path
 
 import numpy as np
 from numba import njit
 
+from hil.argtypes import OneLineParser, int_range, output_file
 from hil.control.commands import paper_force_command, paper_position_command
-from hil.control.config import GainsConfig, load_gains
+from hil.control.config import GainsConfig, load_gains, with_estimator
 from hil.control.method import Controller, ControlMode, controller_tick
-from hil.errors import HilError
 from hil.experiments.randomized import draw_rows
+from hil.experiments.study_cli import SEED_MAX, estimator_setting, run_study
 from hil.experiments.trial import run_direct
 from hil.sim.plant import SimulatedGripper, load_plant_config, plant_measured_position, plant_step
 from hil.sim.samples import Sample, load_samples
@@ -53,12 +54,7 @@ GAINS_PATH: Path | None = None  # --gains: another gains file for the whole stud
 
 def _scaled(g: GainsConfig, scale: float, method: str | None = None) -> GainsConfig:
     g = g.model_copy(update={"excitation": g.excitation.model_copy(update={"scale": scale})})
-    upd = dict(ESTIMATOR_SETTINGS)
-    if method is not None:
-        upd["method"] = method
-    if upd:
-        g = g.model_copy(update={"estimator": g.estimator.model_copy(update=upd)})
-    return g
+    return with_estimator(g, method, **ESTIMATOR_SETTINGS)
 
 
 def errors(sample: Sample, experiment: str, scale: float, quantized: bool, rate_hz: float = 10_000.0,
@@ -113,31 +109,39 @@ def markdown_row(r: dict) -> str:
             + f" | {100 * r['k_error_no_damping']:+.1f} |")
 
 
-def main() -> None:
-    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    ap.add_argument("--rows", type=int, default=3)
-    ap.add_argument("--sample-seed", type=int, default=7)
-    ap.add_argument("--json", type=Path, default=None)
+def build_parser() -> argparse.ArgumentParser:
+    ap = OneLineParser(prog="python -m hil.experiments.estimator_study", description=__doc__,
+                       formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("--rows", type=int_range(1, 1000), default=3,
+                    help="randomized rows to draw (six samples each); the first six samples per experiment are studied")
+    ap.add_argument("--sample-seed", type=int_range(0, SEED_MAX), default=7)
+    ap.add_argument("--json", type=output_file, default=None)
     ap.add_argument("--gains", type=Path, default=None,
                     help="gains file (default: configs/gains.toml), e.g. with the plant's friction in [observer]")
     ap.add_argument("--estimator", choices=("paper", "contact"), default=None,
                     help="estimator.method (default: configs/gains.toml's)")
     ap.add_argument("--separate-md", action="store_true",
                     help="contact estimator with M and D from the excitation band (estimator.separate_md)")
-    ap.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
+    ap.add_argument("--set", type=estimator_setting, action="append", default=[], metavar="KEY=VALUE",
                     help="an [estimator] setting for the whole study, e.g. md_skip_s=0.1 (repeatable)")
-    args = ap.parse_args()
+    return ap
+
+
+def main(argv: list[str] | None = None) -> int:
+    args = build_parser().parse_args(argv)
+    return run_study(lambda: _run(args))
+
+
+def _run(args: argparse.Namespace) -> None:
     global GAINS_PATH
-    GAINS_PATH = args.gains
-    try:
-        load_gains(GAINS_PATH)
-    except HilError as exc:
-        raise SystemExit(f"estimator_study: {exc}") from None
+    settings = dict(args.set)
     if args.separate_md:
-        ESTIMATOR_SETTINGS["separate_md"] = True
-    for item in args.set:
-        key, _, value = item.partition("=")
-        ESTIMATOR_SETTINGS[key] = tomllib.loads(f"v = {value}")["v"]
+        settings["separate_md"] = True
+    # the whole study's gains, validated once here: the file, then the settings on it
+    with_estimator(load_gains(args.gains), args.estimator, **settings)
+    GAINS_PATH = args.gains
+    ESTIMATOR_SETTINGS.clear()
+    ESTIMATOR_SETTINGS.update(settings)
     print(markdown_head(), flush=True)
     res = study(args.rows, args.sample_seed, args.estimator)
     if args.json:
@@ -145,4 +149,4 @@ def main() -> None:
 
 
 if __name__ == "__main__":
-    main()
+    sys.exit(main())

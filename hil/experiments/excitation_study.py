@@ -12,6 +12,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import sys
 from pathlib import Path
 
 import numpy as np
@@ -106,13 +107,24 @@ def plot(rows: list[dict], path: Path) -> None:
     fig.savefig(path, dpi=100)
 
 
-def main() -> None:
+def build_parser() -> argparse.ArgumentParser:
     from hil.argtypes import OneLineParser, finite_float, output_dir
 
-    ap = OneLineParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap = OneLineParser(prog="python -m hil.experiments.excitation_study", description=__doc__,
+                       formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--out", type=output_dir, default=Path("docs/figures"))
     ap.add_argument("--rate-hz", type=finite_float(100, 20_000), default=10000.0)
-    args = ap.parse_args()
+    return ap
+
+
+def main(argv: list[str] | None = None) -> int:
+    from hil.experiments.study_cli import run_study
+
+    args = build_parser().parse_args(argv)
+    return run_study(lambda: _run(args))
+
+
+def _run(args: argparse.Namespace) -> None:
     rows = study(args.rate_hz)
     args.out.mkdir(parents=True, exist_ok=True)
     (args.out / "excitation_tradeoff.json").write_text(json.dumps(rows, indent=1))
@@ -128,4 +140,4 @@ def main() -> None:
 
 
 if __name__ == "__main__":
-    main()
+    sys.exit(main())

@@ -15,16 +15,20 @@ from __future__ import annotations
 
 import argparse
 import json
+import sys
 import tempfile
 from pathlib import Path
 
 import numpy as np
 import tomli_w
 
+from hil.argtypes import OneLineParser, finite_float, int_range, output_dir
 from hil.control.config import load_gains
+from hil.errors import UsageError
 from hil.experiments.randomized import draw_rows, run_randomized
 from hil.experiments.reproduce import ReproduceConfig, run
 from hil.experiments.results import Results
+from hil.experiments.study_cli import SEED_MAX, float_list, run_study
 
 SCALES = (0.0, 0.001, 0.003, 0.01, 0.03)
 
@@ -96,21 +100,40 @@ def markdown(rows: list[dict]) -> str:
     return "\n".join(lines) + "\n"
 
 
-def main() -> None:
-    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    ap.add_argument("--out", type=Path, default=Path("docs/figures"))
-    ap.add_argument("--scales", default=",".join(f"{s:g}" for s in SCALES))
-    ap.add_argument("--random-rows", type=int, default=4)
-    ap.add_argument("--sample-seed", type=int, default=1)
-    ap.add_argument("--rate-hz", type=float, default=10_000.0)
-    ap.add_argument("--duration-s", type=float, default=10.0)
+def build_parser() -> argparse.ArgumentParser:
+    ap = OneLineParser(prog="python -m hil.experiments.excitation_table", description=__doc__,
+                       formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("--out", type=output_dir, default=Path("docs/figures"))
+    ap.add_argument("--scales", type=float_list(0, 1), default=list(SCALES),
+                    help="excitation scales (times eq. 8's amplitude), comma-separated, each 0..1")
+    ap.add_argument("--random-rows", type=int_range(0, 1000), default=4)
+    ap.add_argument("--sample-seed", type=int_range(0, SEED_MAX), default=1)
+    ap.add_argument("--rate-hz", type=finite_float(100, 100_000), default=10_000.0)
+    ap.add_argument("--duration-s", type=finite_float(0, 600, lo_open=True), default=10.0)
     ap.add_argument("--from-json", type=Path, default=None, help="only rewrite the table from an earlier run")
-    args = ap.parse_args()
+    return ap
+
+
+def main(argv: list[str] | None = None) -> int:
+    args = build_parser().parse_args(argv)
+    return run_study(lambda: _run(args))
+
+
+def read_rows(path: Path) -> list[dict]:
+    """The rows of an earlier run's excitation_table.json; a file of another kind is one UsageError."""
+    try:
+        rows = json.loads(path.read_text())
+        markdown(rows)   # every field the table needs, of the right kind
+    except (json.JSONDecodeError, UnicodeDecodeError, KeyError, TypeError, ValueError, AttributeError) as exc:
+        raise UsageError(f"{path}: not an excitation_table.json of this study ({type(exc).__name__}: {exc})") from None
+    return rows
+
+
+def _run(args: argparse.Namespace) -> None:
     if args.from_json:
-        print(markdown(json.loads(args.from_json.read_text())))
+        print(markdown(read_rows(args.from_json)))
         return
-    scales = [float(s) for s in args.scales.split(",") if s.strip()]
-    rows = study(scales, args.random_rows, args.sample_seed, args.rate_hz, args.duration_s)
+    rows = study(args.scales, args.random_rows, args.sample_seed, args.rate_hz, args.duration_s)
     args.out.mkdir(parents=True, exist_ok=True)
     (args.out / "excitation_table.json").write_text(json.dumps(rows, indent=1))
     text = markdown(rows)
@@ -119,4 +142,4 @@ def main() -> None:
 
 
 if __name__ == "__main__":
-    main()
+    sys.exit(main())

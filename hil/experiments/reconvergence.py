@@ -16,14 +16,18 @@ whole span (a lower bound, flagged ``settled`` False).
 from __future__ import annotations
 
 import argparse
-import tomllib
+import sys
 
 import numpy as np
 
+from hil.argtypes import OneLineParser, finite_float
 from hil.control.commands import GraspCycle, force_cycle_commands, position_cycle_command
 from hil.control.config import GainsConfig, load_gains, with_estimator
 from hil.control.method import Controller, ControlMode
+from hil.errors import UsageError
+from hil.estimation.contact import METHODS
 from hil.experiments import cycles
+from hil.experiments.study_cli import comma_choices, estimator_setting, run_study, seed_pairs
 from hil.experiments.trial import run_direct
 from hil.sim.plant import SimulatedGripper, load_plant_config
 from hil.sim.samples import load_samples
@@ -63,41 +67,45 @@ def cycle_replay_log(gains: GainsConfig, sample_name: str, cycle_kind: str, rate
                       SimulatedGripper(pc, s, 1 / rate_hz, seed=replay_seed)).log
 
 
-def main() -> None:
-    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    ap.add_argument("--estimators", default="paper,contact")
-    ap.add_argument("--cycles", default="position,force")
-    ap.add_argument("--samples", default=",".join(load_samples()))
-    ap.add_argument("--rate-hz", type=float, default=10_000.0)
-    ap.add_argument("--duration-s", type=float, default=10.0)
-    ap.add_argument("--seeds", default="1:3", metavar="DEMO:REPLAY,...",
+def build_parser() -> argparse.ArgumentParser:
+    ap = OneLineParser(prog="python -m hil.experiments.reconvergence", description=__doc__,
+                       formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("--estimators", type=comma_choices(METHODS, "estimators"), default=list(METHODS))
+    ap.add_argument("--cycles", type=comma_choices(("position", "force"), "cycles"), default=["position", "force"])
+    names = list(load_samples())
+    ap.add_argument("--samples", type=comma_choices(names, "samples"), default=names)
+    ap.add_argument("--rate-hz", type=finite_float(100, 100_000), default=10_000.0)
+    ap.add_argument("--duration-s", type=finite_float(0, 600, lo_open=True), default=10.0)
+    ap.add_argument("--seeds", type=seed_pairs, default=[(1, 3)], metavar="DEMO:REPLAY,...",
                     help="plant noise seeds of the demonstration and the replay; several pairs pool their contacts "
                          "(e.g. 1:3,2:4,5:6,7:8)")
-    ap.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
+    ap.add_argument("--set", type=estimator_setting, action="append", default=[], metavar="KEY=VALUE",
                     help="an [estimator] setting for this run, e.g. separate_md=true (repeatable)")
-    a = ap.parse_args()
-    try:
-        seeds = [tuple(int(v) for v in pair.split(":")) for pair in a.seeds.split(",")]
-        if any(len(p) != 2 for p in seeds):
-            raise ValueError
-    except ValueError:
-        raise SystemExit(f"error: --seeds {a.seeds!r}: pairs DEMO:REPLAY of integers, comma-separated") from None
-    settings = {}
-    for item in a.set:
-        key, _, value = item.partition("=")
-        settings[key] = tomllib.loads(f"v = {value}")["v"]
+    return ap
+
+
+def main(argv: list[str] | None = None) -> int:
+    a = build_parser().parse_args(argv)
+    return run_study(lambda: _table(a))
+
+
+def _table(a: argparse.Namespace) -> None:
+    settings = dict(a.set)
     print("| estimator | cycle | sample | contacts | median (ms) | worst (ms) | all settled |")
     print("| --- | --- | --- | --- | --- | --- | --- |")
-    for method in a.estimators.split(","):
+    for method in a.estimators:
         g = with_estimator(load_gains(), method, **settings)
-        for kind in a.cycles.split(","):
-            for name in a.samples.split(","):
-                rc = [r for sd, sr in seeds for r in
+        for kind in a.cycles:
+            for name in a.samples:
+                rc = [r for sd, sr in a.seeds for r in
                       reconvergence_s(cycle_replay_log(g, name, kind, a.rate_hz, a.duration_s, sd, sr), a.rate_hz)]
+                if not rc:
+                    raise UsageError(f"{kind} cycle on {name}: no contact of at least "
+                                     f"{1e3 * cycles.MIN_CONTACT_S:g} ms in {a.duration_s:g} s")
                 t_ms = np.array([r[0] for r in rc]) * 1e3
                 print(f"| {method} | {kind} | {name} | {len(rc)} | {np.median(t_ms):.1f} | {t_ms.max():.1f} | "
                       f"{'yes' if all(r[1] for r in rc) else 'no'} |", flush=True)
 
 
 if __name__ == "__main__":
-    main()
+    sys.exit(main())
