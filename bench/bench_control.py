@@ -12,13 +12,16 @@ from __future__ import annotations
 
 import argparse
 import gc
+import sys
 import time
 
 import numpy as np
 
+from hil.argtypes import OneLineParser, finite_float, int_range
 from hil.control.commands import paper_position_command
 from hil.control.config import load_gains
 from hil.control.method import Controller, ControlMode
+from hil.experiments.study_cli import run_study
 from hil.experiments.trial import run_direct
 from hil.sim.plant import SimulatedGripper, load_plant_config
 from hil.sim.samples import load_samples
@@ -28,11 +31,16 @@ def _percentiles_us(ns: np.ndarray) -> tuple[float, float, float]:
     return float(np.percentile(ns, 50)) / 1e3, float(np.percentile(ns, 99)) / 1e3, float(ns.max()) / 1e3
 
 
-def main() -> None:
-    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    ap.add_argument("--rate-hz", type=float, default=10000.0)
-    ap.add_argument("--ticks", type=int, default=50000)
-    args = ap.parse_args()
+def build_parser() -> argparse.ArgumentParser:
+    ap = OneLineParser(prog="bench/bench_control.py", description=__doc__,
+                       formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("--rate-hz", type=finite_float(100, 100_000), default=10000.0)
+    ap.add_argument("--ticks", type=int_range(1000, 100_000_000), default=50000)
+    return ap
+
+
+def main(argv: list[str] | None = None) -> None:
+    args = build_parser().parse_args(argv)
     rate = args.rate_hz
     gains, plant, samples = load_gains(), load_plant_config(), load_samples()
     seconds = args.ticks / rate
@@ -88,4 +96,4 @@ def main() -> None:
 
 
 if __name__ == "__main__":
-    main()
+    sys.exit(run_study(main))

@@ -16,14 +16,17 @@ Run: .venv/bin/python bench/bench_cycles.py [--out out/bench-cycles] [--jobs 2] 
 from __future__ import annotations
 
 import argparse
+import sys
 from pathlib import Path
 
+from hil.argtypes import OneLineParser, finite_float, int_range, output_dir
 from hil.control.commands import GraspCycle
 from hil.experiments import reproduce as rp
 from hil.experiments.cycles import EXPERIMENT_CYCLE, commands, quantity
 from hil.experiments.figures import cycle_figure, pattern_figure
 from hil.experiments.patterns import PATTERNS
 from hil.experiments.results import write_results
+from hil.experiments.study_cli import run_study
 from hil.experiments.tables import markdown_table, pattern_rows, swap_rows, transition_rows
 
 FIG_DIR = Path(__file__).resolve().parent.parent / "docs" / "figures"
@@ -33,15 +36,20 @@ EXPERIMENTS = ("position-cycle", "force-cycle", "object-swap")
 PLOTS = (("position-cycle", 1, 2, "proposed"), ("force-cycle", 1, 2, "proposed"), ("object-swap", 3, 11, "proposed"))
 
 
-def main() -> None:
-    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    ap.add_argument("--out", type=Path, default=Path("out/bench-cycles"))
-    ap.add_argument("--jobs", type=int, default=2)
-    ap.add_argument("--rate-hz", type=float, default=10_000.0)
-    ap.add_argument("--release-ramp-s", type=float, default=None,
+def build_parser() -> argparse.ArgumentParser:
+    ap = OneLineParser(prog="bench/bench_cycles.py", description=__doc__,
+                       formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("--out", type=output_dir, default=Path("out/bench-cycles"))
+    ap.add_argument("--jobs", type=int_range(1, 64), default=2)
+    ap.add_argument("--rate-hz", type=finite_float(100, 100_000), default=10_000.0)
+    ap.add_argument("--release-ramp-s", type=finite_float(0, 1, lo_open=True), default=None,
                     help="cycle open/close ramp (default: hil.experiments.cycles.EXPERIMENT_CYCLE's 0.15 s)")
     ap.add_argument("--no-figures", action="store_true")
-    a = ap.parse_args()
+    return ap
+
+
+def main(argv: list[str] | None = None) -> None:
+    a = build_parser().parse_args(argv)
     cycle = EXPERIMENT_CYCLE if a.release_ramp_s is None else GraspCycle(ramp_s=a.release_ramp_s)
     a.out.mkdir(parents=True, exist_ok=True)
     # compile (or load numba's cache) first: a stale cache would put a compile into the timed runs
@@ -85,4 +93,4 @@ def main() -> None:
 
 
 if __name__ == "__main__":
-    main()
+    sys.exit(run_study(main))

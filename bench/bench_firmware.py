@@ -31,6 +31,8 @@ ROOT = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(ROOT))
 
 from firmware_protocol import cbuild, cfuzz  # noqa: E402
+from hil.argtypes import OneLineParser, int_range  # noqa: E402
+from hil.experiments.study_cli import SEED_MAX, comma_choices, run_study  # noqa: E402
 
 TEST = cbuild.C_DIR / "test"
 ARM = ("arm-none-eabi-gcc", "-mcpu=cortex-m4", "-mthumb", "-Os", "-ffunction-sections",
@@ -80,13 +82,18 @@ def sizes(tmp: Path) -> tuple[str, list[tuple[str, int, int, int]], int, list[tu
     return target, rows, int(m.group(1), 16) if m else -1, sorted(frames, reverse=True)[:6]
 
 
-def main() -> int:
-    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--fuzz-frames", type=int, default=1_000_000)
-    ap.add_argument("--seed", type=int, default=2026)
-    ap.add_argument("--skip", default="", help="comma-separated: cost, fuzz, size")
-    args = ap.parse_args()
-    skip = {s.strip() for s in args.skip.split(",") if s.strip()}
+def build_parser() -> argparse.ArgumentParser:
+    ap = OneLineParser(prog="bench/bench_firmware.py", description=__doc__.splitlines()[0])
+    ap.add_argument("--fuzz-frames", type=int_range(0, 1_000_000_000), default=1_000_000)
+    ap.add_argument("--seed", type=int_range(0, SEED_MAX), default=2026)
+    ap.add_argument("--skip", type=comma_choices(("cost", "fuzz", "size"), "parts", allow_empty=True), default=[],
+                    help="comma-separated: cost, fuzz, size")
+    return ap
+
+
+def main(argv: list[str] | None = None) -> int:
+    args = build_parser().parse_args(argv)
+    skip = set(args.skip)
     with tempfile.TemporaryDirectory() as d:
         tmp = Path(d)
         if "cost" not in skip:
@@ -124,4 +131,4 @@ def main() -> int:
 
 
 if __name__ == "__main__":
-    sys.exit(main())
+    sys.exit(run_study(main))

@@ -28,14 +28,21 @@ from _safety_helpers import (  # noqa: E402
     sim_direct,
 )
 
+from hil.argtypes import OneLineParser, finite_float  # noqa: E402
+from hil.experiments.study_cli import run_study  # noqa: E402
+
 KINDS = ("force_step", "position_step", "mrs_step", "force_ramp", "position_ramp")
 
 
-def main() -> None:
-    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--rates", type=float, nargs="+", default=[2000.0])
+def build_parser() -> argparse.ArgumentParser:
+    ap = OneLineParser(prog="bench/bench_force_promise.py", description=__doc__.splitlines()[0])
+    ap.add_argument("--rates", type=finite_float(100, 100_000), nargs="+", default=[2000.0])
     ap.add_argument("--no-link", action="store_true", help="the simulated bench only")
-    args = ap.parse_args()
+    return ap
+
+
+def main(argv: list[str] | None = None) -> None:
+    args = build_parser().parse_args(argv)
     benches = [("sim-direct", sim_direct)] + ([] if args.no_link else [("virtual", over_link)])
     print("| bench | rate | limit | command | worst peak / limit (sample, stop) | stops | "
           "max rise after the stop |")
@@ -61,4 +68,4 @@ def main() -> None:
 
 
 if __name__ == "__main__":
-    main()
+    sys.exit(run_study(main))

@@ -14,6 +14,7 @@ afterwards, or the amplifier is not torque free after a final DISABLE.
 
 from __future__ import annotations
 
+import argparse
 import sys
 import time
 from pathlib import Path
@@ -29,18 +30,23 @@ from _fuzz_frames import (  # noqa: E402  (the generator lives with the tests)
 )
 
 from hil.argtypes import OneLineParser, int_range  # noqa: E402
+from hil.experiments.study_cli import run_study  # noqa: E402
 
 PATHS = (("host CAN", fuzz_host_can), ("host serial", fuzz_host_serial),
          ("amplifier CAN", fuzz_amp_can), ("amplifier serial", fuzz_amp_serial))
 CHUNK = 50_000
 
 
-def main() -> int:
-    ap = OneLineParser(description=__doc__.splitlines()[0])
+def build_parser() -> argparse.ArgumentParser:
+    ap = OneLineParser(prog="bench/bench_fuzz.py", description=__doc__.splitlines()[0])
     ap.add_argument("--frames", type=int_range(4, 100_000_000), default=1_000_000,
                     help="total frames, split over the four paths (default 1000000)")
     ap.add_argument("--seed", type=int_range(0, 2**32 - 1), default=1)
-    args = ap.parse_args()
+    return ap
+
+
+def main(argv: list[str] | None = None) -> int:
+    args = build_parser().parse_args(argv)
     per_path = args.frames // len(PATHS)
     total = 0
     ok = True
@@ -80,4 +86,4 @@ def main() -> int:
 
 
 if __name__ == "__main__":
-    sys.exit(main())
+    sys.exit(run_study(main))

@@ -37,11 +37,13 @@ import numpy as np
 ROOT = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(ROOT))
 
+from hil.argtypes import OneLineParser, finite_float, int_range  # noqa: E402
 from hil.control.commands import paper_position_command  # noqa: E402
 from hil.control.config import load_gains  # noqa: E402
 from hil.control.method import Controller, ControlMode  # noqa: E402
 from hil.drivers.amplifier import AmplifierDriver  # noqa: E402
 from hil.drivers.transports import CanTransport, SerialTransport  # noqa: E402
+from hil.experiments.study_cli import comma_choices, run_study  # noqa: E402
 from hil.sim.amp_config import AmplifierConfig  # noqa: E402
 from hil.sim.inprocess import InProcessAmplifier  # noqa: E402
 
@@ -115,19 +117,22 @@ def run_process(serve: str, cycles: int, host_spin_us: float,
         proc.stdout.close()
 
 
-def main() -> int:
-    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--cycles", type=int, default=20_000)
-    ap.add_argument("--links", default=",".join(LINKS))
-    ap.add_argument("--host-spin-us", type=float, default=0.0,
+def build_parser() -> argparse.ArgumentParser:
+    ap = OneLineParser(prog="bench/bench_links.py", description=__doc__.splitlines()[0])
+    ap.add_argument("--cycles", type=int_range(1, 100_000_000), default=20_000)
+    ap.add_argument("--links", type=comma_choices(LINKS, "links"), default=list(LINKS))
+    ap.add_argument("--host-spin-us", type=finite_float(0, 10_000), default=0.0,
                     help="host transports poll this long before sleeping [us]")
-    ap.add_argument("--amp-spin-us", type=float, default=300.0,
+    ap.add_argument("--amp-spin-us", type=finite_float(0, 10_000), default=300.0,
                     help="hil sim-amp --spin-us [us]")
-    ap.add_argument("--firmware", default="python",
+    ap.add_argument("--firmware", type=comma_choices(("python", "c"), "firmwares"), default=["python"],
                     help="amplifier implementations to run, comma-separated: python, c")
-    args = ap.parse_args()
-    links = [x.strip() for x in args.links.split(",") if x.strip()]
-    firmwares = [x.strip() for x in args.firmware.split(",") if x.strip()]
+    return ap
+
+
+def main(argv: list[str] | None = None) -> int:
+    args = build_parser().parse_args(argv)
+    links, firmwares = args.links, args.firmware
     print(f"{'link':<12} {'firmware':<8} {'p50 us':>8} {'p99 us':>8} {'max us':>9} {'cycles/s':>9} "
           f"{'target':>7}  (lockstep, position controller + plant, {args.cycles} cycles, "
           f"{os.cpu_count()} CPUs, spin: host {args.host_spin_us:g} us, "
@@ -148,4 +153,4 @@ def main() -> int:
 
 
 if __name__ == "__main__":
-    sys.exit(main())
+    sys.exit(run_study(main))

@@ -27,6 +27,8 @@ sys.path.insert(0, str(ROOT / "tests"))
 import numpy as np  # noqa: E402
 from _foxglove_client import collect  # noqa: E402
 
+from hil.argtypes import OneLineParser, finite_float, int_range  # noqa: E402
+from hil.experiments.study_cli import run_study  # noqa: E402
 from hil.recording import read_recording  # noqa: E402
 
 SCHED = ROOT / "tests" / "data" / "scheduler-lenient.toml"
@@ -74,13 +76,17 @@ def one(out: Path, live: bool, args) -> dict:
     return res
 
 
-def main() -> None:
-    ap = argparse.ArgumentParser()
-    ap.add_argument("--pairs", type=int, default=5)
-    ap.add_argument("--rate-hz", type=float, default=2000.0)
-    ap.add_argument("--duration-s", type=float, default=10.0)
+def build_parser() -> argparse.ArgumentParser:
+    ap = OneLineParser(prog="bench/bench_live.py")
+    ap.add_argument("--pairs", type=int_range(1, 1000), default=5)
+    ap.add_argument("--rate-hz", type=finite_float(100, 20_000), default=2000.0)
+    ap.add_argument("--duration-s", type=finite_float(0, 3600, lo_open=True), default=10.0)
     ap.add_argument("--link", default="virtual")
-    args = ap.parse_args()
+    return ap
+
+
+def main(argv: list[str] | None = None) -> None:
+    args = build_parser().parse_args(argv)
     rows = {False: [], True: []}
     with tempfile.TemporaryDirectory() as tmp:
         for i in range(args.pairs):
@@ -101,4 +107,4 @@ def main() -> None:
 
 
 if __name__ == "__main__":
-    main()
+    sys.exit(run_study(main))

@@ -14,11 +14,14 @@ import argparse
 import gc
 import statistics
 import struct
+import sys
 import time
 from collections.abc import Callable
 
 from firmware_protocol import fastcodec, messages
 from firmware_protocol.enums import MessageType
+from hil.argtypes import OneLineParser, int_range
+from hil.experiments.study_cli import run_study
 
 CMD = MessageType.COMMAND
 TEL = MessageType.TELEMETRY
@@ -38,11 +41,15 @@ def per_call_us(fn: Callable[[], object], batches: int, batch: int) -> tuple[flo
     return statistics.median(samples), samples[min(len(samples) - 1, int(0.99 * len(samples)))]
 
 
-def main() -> None:
-    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--batches", type=int, default=300)
-    ap.add_argument("--batch", type=int, default=500)
-    args = ap.parse_args()
+def build_parser() -> argparse.ArgumentParser:
+    ap = OneLineParser(prog="bench/bench_protocol.py", description=__doc__.splitlines()[0])
+    ap.add_argument("--batches", type=int_range(1, 1_000_000), default=300)
+    ap.add_argument("--batch", type=int_range(1, 1_000_000), default=500)
+    return ap
+
+
+def main(argv: list[str] | None = None) -> None:
+    args = build_parser().parse_args(argv)
 
     cmd_fields = {"seq": 17, "torque_ref_nm": 1.234567, "flags": 0}
     tel_fields = {"encoder_count": 40000, "torque_meas_nm": -0.4321, "status": 1,
@@ -121,4 +128,4 @@ def main() -> None:
 
 
 if __name__ == "__main__":
-    main()
+    sys.exit(run_study(main))

@@ -30,6 +30,9 @@ import tempfile
 import time
 from pathlib import Path
 
+from hil.argtypes import OneLineParser, int_range
+from hil.experiments.study_cli import run_study
+
 ROOT = Path(__file__).resolve().parent.parent
 C_STEP_US = 0.13        # FACTS.md: one closed-loop step, compiled C -O2
 PY_STEP_US = 14.0       # FACTS.md: the same step in pure Python
@@ -67,12 +70,17 @@ def one_run(out: Path, jobs: int, extra: list[str]) -> dict:
             "duration_s": doc["meta"]["duration_s"]}
 
 
-def main() -> None:
-    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    ap.add_argument("--runs", type=int, default=3)
-    ap.add_argument("--jobs", type=int, default=0, help="worker processes (0: one per CPU)")
+def build_parser() -> argparse.ArgumentParser:
+    ap = OneLineParser(prog="bench/bench_reproduce.py", description=__doc__,
+                       formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("--runs", type=int_range(1, 100), default=3)
+    ap.add_argument("--jobs", type=int_range(0, 64), default=0, help="worker processes (0: one per CPU)")
     ap.add_argument("extra", nargs="*", help="extra hil reproduce arguments (after --)")
-    args = ap.parse_args()
+    return ap
+
+
+def main(argv: list[str] | None = None) -> None:
+    args = build_parser().parse_args(argv)
     runs = []
     with tempfile.TemporaryDirectory() as d:
         for i in range(args.runs):
@@ -102,4 +110,4 @@ def main() -> None:
 
 
 if __name__ == "__main__":
-    main()
+    sys.exit(run_study(main))

@@ -23,17 +23,20 @@ import time
 
 import numpy as np
 
+from hil.argtypes import OneLineParser, finite_float
 from hil.control.commands import paper_position_command
 from hil.control.config import load_gains
 from hil.control.method import Controller, ControlMode
 from hil.drivers.amplifier import AmplifierDriver
 from hil.errors import HilError
+from hil.experiments.study_cli import run_study
 from hil.runtime.config import load_safety_config, load_scheduler_config
 from hil.runtime.realtime import RealtimeSession
 from hil.runtime.run import BenchRun
 from hil.runtime.scheduler import Scheduler
 from hil.runtime.simamp import SimAmpProcess
 from hil.runtime.supervisor import Supervisor
+from hil.sim.samples import load_samples
 
 
 def loop_only(rate_hz: float, seconds: float, cfg) -> None:
@@ -77,21 +80,25 @@ def with_amp(rate_hz: float, seconds: float, serve: str, sample: str, cfg, cpus_
     print(f"link: {res.link}")
 
 
-def main(argv: list[str] | None = None) -> int:
-    ap = argparse.ArgumentParser(description=__doc__,
-                                 formatter_class=argparse.RawDescriptionHelpFormatter)
-    ap.add_argument("--rates", type=float, nargs="+", default=[1000.0, 2000.0, 4000.0])
-    ap.add_argument("--seconds", type=float, default=3.0)
+def build_parser() -> argparse.ArgumentParser:
+    ap = OneLineParser(prog="bench/bench_scheduler.py", description=__doc__,
+                       formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("--rates", type=finite_float(100, 20_000), nargs="+", default=[1000.0, 2000.0, 4000.0])
+    ap.add_argument("--seconds", type=finite_float(0, 3600, lo_open=True), default=3.0)
     ap.add_argument("--serve", choices=("serial", "slcan", "socketcand"), default="serial")
-    ap.add_argument("--sample", default="sponges")
+    ap.add_argument("--sample", choices=sorted(load_samples()), default="sponges")
     ap.add_argument("--loop-only", action="store_true", help="also time the bare scheduler")
-    ap.add_argument("--max-late-s", type=float, default=1.0,
+    ap.add_argument("--max-late-s", type=finite_float(0, 60, lo_open=True), default=1.0,
                     help="max_consecutive_late_s for the bench runs (default 1 s, so a VM "
                          "stall is measured rather than ending the run; the config's 0.1 s "
                          "is the safety policy)")
     ap.add_argument("--realtime", choices=("require", "best_effort", "off"), default=None,
                     help="override [realtime] mode of configs/scheduler.toml")
-    args = ap.parse_args(argv)
+    return ap
+
+
+def main(argv: list[str] | None = None) -> int:
+    args = build_parser().parse_args(argv)
     cfg = load_scheduler_config()
     if args.realtime:
         cfg = cfg.model_copy(update={"realtime": cfg.realtime.model_copy(
@@ -110,4 +117,4 @@ def main(argv: list[str] | None = None) -> int:
 
 
 if __name__ == "__main__":
-    sys.exit(main())
+    sys.exit(run_study(main))

@@ -12,14 +12,17 @@ Run: .venv/bin/python bench/cycle_transitions.py [--rate-hz 10000] [--blend-s 0.
 from __future__ import annotations
 
 import argparse
+import sys
 from pathlib import Path
 
 import numpy as np
 from matplotlib.figure import Figure
 
+from hil.argtypes import OneLineParser, finite_float
 from hil.control.commands import GraspCycle, force_cycle_commands, position_cycle_command
 from hil.control.config import load_gains
 from hil.control.method import Controller, ControlMode
+from hil.experiments.study_cli import run_study
 from hil.experiments.trial import run_direct
 from hil.sim.plant import SimulatedGripper, load_plant_config
 from hil.sim.samples import CHANGING_SAMPLES_PATH, load_sample_file, load_samples
@@ -73,12 +76,18 @@ def _plot(log, rate_hz, title, path, cmd_key, true_key, unit):
     fig.savefig(path, dpi=110)
 
 
-def main() -> None:
-    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    ap.add_argument("--rate-hz", type=float, default=10_000.0)
-    ap.add_argument("--blend-s", type=float, default=None, help="hand-over blend (default: configs/gains.toml)")
+def build_parser() -> argparse.ArgumentParser:
+    ap = OneLineParser(prog="bench/cycle_transitions.py", description=__doc__,
+                       formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("--rate-hz", type=finite_float(100, 100_000), default=10_000.0)
+    ap.add_argument("--blend-s", type=finite_float(0, 1, lo_open=True), default=None,
+                    help="hand-over blend (default: configs/gains.toml)")
     ap.add_argument("--no-figures", action="store_true")
-    a = ap.parse_args()
+    return ap
+
+
+def main(argv: list[str] | None = None) -> None:
+    a = build_parser().parse_args(argv)
     rate = a.rate_hz
     gains = load_gains()
     if a.blend_s is not None:
@@ -114,4 +123,4 @@ def main() -> None:
 
 
 if __name__ == "__main__":
-    main()
+    sys.exit(run_study(main))

@@ -14,9 +14,17 @@ import re
 import sys
 from pathlib import Path
 
+from hil.errors import UsageError
+from hil.experiments.study_cli import run_study
+
 
 def _results(path: Path) -> dict:
-    doc = json.loads(path.read_text())
+    try:
+        doc = json.loads(path.read_text())
+        if not isinstance(doc, dict) or not isinstance(doc.get("rate_sweep", []), list):
+            raise ValueError("not an object with the results' fields")
+    except (ValueError, UnicodeDecodeError) as exc:
+        raise UsageError(f"{path}: not a results.json of hil reproduce ({exc})") from None
     doc.pop("timing", None)
     for run in [doc, *doc.get("rate_sweep", [])]:
         run.pop("timing", None)
@@ -34,6 +42,9 @@ def main(argv: list[str]) -> int:
         print(__doc__.strip().splitlines()[-1], file=sys.stderr)
         return 2
     a, b = (Path(x) for x in argv)
+    for d in (a, b):
+        if not (d / "results.json").is_file():
+            raise UsageError(f"{d}: not a hil reproduce --out directory (no results.json)")
     same = True
     ra, rb = _results(a / "results.json"), _results(b / "results.json")
     ok = ra == rb
@@ -56,4 +67,4 @@ def main(argv: list[str]) -> int:
 
 
 if __name__ == "__main__":
-    sys.exit(main(sys.argv[1:]))
+    sys.exit(run_study(lambda: main(sys.argv[1:])))

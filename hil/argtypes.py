@@ -114,7 +114,7 @@ class OneLineParser(argparse.ArgumentParser):
     def _get_values(self, action: argparse.Action, arg_strings: list[str]):
         # argparse drops a '--' value (``--rate-hz=--``) and then returns [] without
         # calling the type: the option would bypass its check
-        if action.nargs is None and action.option_strings and arg_strings == ["--"]:
+        if action.nargs in (None, "?", "+") and action.option_strings and arg_strings == ["--"]:
             self.error(f"argument {'/'.join(action.option_strings)}: expected a value, "
                        "got '--'")
         return super()._get_values(action, arg_strings)

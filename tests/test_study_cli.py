@@ -1,4 +1,5 @@
-"""The studies run as ``python -m hil.experiments.NAME`` (docs name their commands): every
+"""The studies run as ``python -m hil.experiments.NAME`` (docs name their commands) and the
+scripts of bench/: every
 option is checked when parsed, and a bad value, an unknown setting, a wrong file or an
 unwritable output ends in one ``error:`` line and exit 2 (1 for a system error), never a
 traceback and never a silently ignored setting.
@@ -10,10 +11,12 @@ cases at the end run as real processes.
 from __future__ import annotations
 
 import argparse
+import importlib.util
 import json
 import subprocess
 import sys
 import time
+from pathlib import Path
 
 import pytest
 from _argtype_strategies import inside, outside
@@ -26,8 +29,20 @@ from hil.experiments import error_budget, estimator_study, excitation_study, exc
 from hil.experiments.study_cli import SEED_MAX, comma_choices, estimator_setting, seed_pairs
 from hil.sim.samples import load_samples
 
+ROOT = Path(__file__).resolve().parent.parent
+
+
+def _bench(path: Path):
+    spec = importlib.util.spec_from_file_location(f"bench_{path.stem}", path)
+    mod = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(mod)
+    return mod
+
+
+BENCH_WITH_OPTIONS = sorted(p for p in (ROOT / "bench").glob("*.py") if "add_argument" in p.read_text())
 STUDIES = {"reconvergence": reconvergence, "estimator_study": estimator_study, "error_budget": error_budget,
-           "excitation_table": excitation_table, "excitation_study": excitation_study}
+           "excitation_table": excitation_table, "excitation_study": excitation_study,
+           **{f"bench/{p.name}": _bench(p) for p in BENCH_WITH_OPTIONS}}
 
 
 def _options(name):
@@ -40,13 +55,15 @@ BOUNDED = [o for name in STUDIES for o in _options(name)]
 
 
 def test_every_numeric_option_of_every_study_is_bounded():
+    assert len(BENCH_WITH_OPTIONS) >= 10, BENCH_WITH_OPTIONS
     for name, mod in STUDIES.items():
         for action in mod.build_parser()._actions:
             assert action.type not in (int, float), (name, action.option_strings)
     assert {(n, o) for n, o, _ in BOUNDED} >= {
         ("reconvergence", "--rate-hz"), ("reconvergence", "--duration-s"), ("estimator_study", "--rows"),
         ("estimator_study", "--sample-seed"), ("error_budget", "--contact"), ("excitation_table", "--random-rows"),
-        ("excitation_table", "--rate-hz"), ("excitation_study", "--rate-hz")}
+        ("excitation_table", "--rate-hz"), ("excitation_study", "--rate-hz"), ("bench/bench_control.py", "--ticks"),
+        ("bench/bench_reproduce.py", "--runs"), ("bench/bench_scheduler.py", "--rates")}
 
 
 @pytest.mark.parametrize(("name", "option", "action"), BOUNDED, ids=[f"{n} {o}" for n, o, _ in BOUNDED])
@@ -69,7 +86,7 @@ def test_out_of_range_is_one_line_and_exit_2(capfd, name, option, action, data):
 def test_in_range_parses_to_the_number(name, option, action, data):
     value = data.draw(inside(action.type), label="value")
     args = STUDIES[name].build_parser().parse_args([f"{option}={value!r}"])
-    assert getattr(args, action.dest) == value
+    assert getattr(args, action.dest) == ([value] if action.nargs == "+" else value)
 
 
 FIELDS = sorted(set(EstimatorConfig.model_fields) - {"method"})
@@ -180,9 +197,13 @@ def test_the_estimator_study_runs_the_settings_it_was_given(monkeypatch):
      "(see 'python -m hil.experiments.excitation_table --help')"),
     ("excitation_table", ["--from-json", "/nonexistent/t.json"],
      "error: /nonexistent/t.json: No such file or directory"),
+    ("bench/same_results.py", ["/nonexistent", "/tmp"],
+     "error: /nonexistent: not a hil reproduce --out directory (no results.json)"),
+    ("bench/bench_links.py", ["--links", "slcan,nope"], "error: argument --links: unknown links 'nope'; known: "
+     "virtual, slcan, socketcand, serial (see 'bench/bench_links.py --help')"),
 ])
 def test_named_cases_in_real_processes(module, args, message):
-    p = subprocess.run([sys.executable, "-m", f"hil.experiments.{module}", *args], capture_output=True, text=True,
-                       timeout=300)
+    cmd = [str(ROOT / module)] if module.startswith("bench/") else ["-m", f"hil.experiments.{module}"]
+    p = subprocess.run([sys.executable, *cmd, *args], capture_output=True, text=True, timeout=300)
     assert p.returncode in (1, 2), p
     assert p.stderr.splitlines() == [message]

@@ -44,11 +44,14 @@ def estimator_setting(text: str) -> tuple[str, object]:
     return key, v
 
 
-def comma_choices(allowed: Iterable[str], what: str) -> Callable[[str], list[str]]:
-    """A comma-separated, non-empty list of names out of ``allowed`` (order kept, repeats dropped)."""
+def comma_choices(allowed: Iterable[str], what: str, *, allow_empty: bool = False) -> Callable[[str], list[str]]:
+    """A comma-separated list of names out of ``allowed`` (order kept, repeats dropped), non-empty
+    unless ``allow_empty``."""
     names = list(allowed)
 
     def parse(text: str) -> list[str]:
+        if allow_empty and not text.strip():
+            return []
         items = [s.strip() for s in text.split(",")]
         if not text.strip() or any(not s for s in items):
             raise argparse.ArgumentTypeError(f"expected comma-separated {what} out of {', '.join(names)}, "
@@ -94,11 +97,12 @@ def seed_pairs(text: str) -> list[tuple[int, int]]:
     return pairs  # type: ignore[return-value]
 
 
-def run_study(body: Callable[[], None]) -> int:
-    """Run a study's body; the exit status: 0, 2 for a usage or config error, 1 for any other
-    error the project raises on purpose or the system reports (a full disk), 130 on Ctrl-C."""
+def run_study(body: Callable[[], int | None]) -> int:
+    """Run a study's (or a bench script's) body; the exit status: its own (0 for None), 2 for a
+    usage or config error, 1 for any other error the project raises on purpose or the system
+    reports (a full disk), 130 on Ctrl-C."""
     try:
-        body()
+        rc = body()
     except (UsageError, ConfigError) as exc:
         sys.stderr.write(f"error: {exc}\n")
         return 2
@@ -112,4 +116,4 @@ def run_study(body: Callable[[], None]) -> int:
     except KeyboardInterrupt:
         sys.stderr.write("interrupted\n")
         return 130
-    return 0
+    return rc or 0
