@@ -115,11 +115,17 @@ def _field_range(model: type[BaseModel], loc: tuple[Any, ...]) -> str:
     return ""
 
 
+def _printable(text: str) -> str:
+    """``text`` with control and other unprintable characters escaped (\\r, \\x85): a key of a
+    user's file is echoed in an error line, which a raw \\r or \\n would break."""
+    return "".join(c if c.isprintable() else repr(c)[1:-1] for c in text)
+
+
 def format_validation_error(path: str | Path, model: type[BaseModel], err: ValidationError) -> str:
     """One line per problem: file, dotted key, allowed range and the value given."""
     lines = []
     for e in err.errors():
-        key = ".".join(str(p) for p in e["loc"]) or "<top level>"
+        key = _printable(".".join(str(p) for p in e["loc"])) or "<top level>"
         kind = e["type"]
         if kind == "missing":
             rng = _field_range(model, e["loc"])

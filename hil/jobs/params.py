@@ -68,6 +68,8 @@ def check_value(p: ParamSpec, value: Any) -> float | int:
         except ValueError:
             kind = "an integer" if p.scale is None else "a number"
             raise UsageError(f"{p.name}: expected {kind}, got {value!r}") from None
+    if not isinstance(value, int | float):   # a TOML list, table or date
+        raise UsageError(f"{p.name}: expected a number, got {value!r}")
     if p.scale is None:
         if isinstance(value, float):
             if not value.is_integer():

@@ -46,10 +46,15 @@ def read_zero_file(path: str | Path) -> tuple[ZeroResult, dict]:
     p = Path(path)
     doc = read_toml(p)
     off = doc.get("offset_rad")
-    if not isinstance(off, int | float) or not math.isfinite(off) or abs(off) > 10:
+    if isinstance(off, bool) or not isinstance(off, int | float) or not math.isfinite(off) or abs(off) > 10:
         raise ConfigError(f"{p}: key 'offset_rad': must be a finite number of rad within "
                           f"+-10, got {off!r}")
-    res = ZeroResult(offset_rad=float(off), force_nm=float(doc.get("force_nm", math.nan)),
-                     travel_time_s=float(doc.get("travel_time_s", math.nan)), ticks=0,
-                     source=str(p))
+    extra = {}
+    for key in ("force_nm", "travel_time_s"):   # what the zeroing measured: optional, numbers if given
+        v = doc.get(key)
+        if v is not None and (isinstance(v, bool) or not isinstance(v, int | float) or not math.isfinite(v)):
+            raise ConfigError(f"{p}: key '{key}': must be a finite number, got {v!r}")
+        extra[key] = math.nan if v is None else float(v)
+    res = ZeroResult(offset_rad=float(off), force_nm=extra["force_nm"], travel_time_s=extra["travel_time_s"],
+                     ticks=0, source=str(p))
     return res, doc
