@@ -196,3 +196,21 @@ def test_every_reader_refuses_a_binary_file_in_one_line(tmp_path):
         with pytest.raises(HilError) as exc:
             reader(junk)
         assert "\n" not in str(exc.value) and str(junk) in str(exc.value), name
+
+
+def test_a_key_with_a_control_character_is_escaped_in_its_error_line(tmp_path):
+    f = tmp_path / "gains.toml"
+    doc = _good_doc(CONFIG_DIR / "gains.toml")
+    doc["position"]["k_pos\r\x85"] = 1.0
+    f.write_bytes(tomli_w.dumps(doc).encode())
+    with pytest.raises(HilError) as exc:
+        load_gains(f)
+    assert str(exc.value) == f"{f}: key 'position.k_pos\\r\\x85': is not a known key (misspelled?)"
+
+
+def test_a_parameter_dump_with_a_list_is_one_line(tmp_path):
+    f = tmp_path / "amp.toml"
+    f.write_bytes(tomli_w.dumps({"format": DUMP_FORMAT, "params": {"torque_limit_nm": [1, 2]}}).encode())
+    with pytest.raises(HilError) as exc:
+        load_dump(f)
+    assert str(exc.value) == f"{f}: [params] torque_limit_nm: expected a number, got [1, 2]"

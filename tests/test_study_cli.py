@@ -183,6 +183,9 @@ def test_the_estimator_study_runs_the_settings_it_was_given(monkeypatch):
     ("reconvergence", ["--set", "contact_window_s=abc"],
      "error: argument --set: contact_window_s: 'abc' is not a TOML value (a number, true or false, or a quoted "
      "string) (see 'python -m hil.experiments.reconvergence --help')"),
+    ("reconvergence", ["--set", "contact_window_s=-1"],
+     "error: argument --set: contact_window_s = -1: Input should be greater than 0, got -1 "
+     "(see 'python -m hil.experiments.reconvergence --help')"),
     ("reconvergence", ["--estimators", "contact", "--cycles", "force", "--samples", "balloons", "--duration-s", "0.05"],
      "error: force cycle on balloons: no contact of at least 100 ms in 0.05 s"),
     ("estimator_study", ["--set", "bogus=1"],
