@@ -13,8 +13,11 @@
      +-- RecordingError                  a demonstration or run file is unusable
 
 Tools print ``error: <message>`` and exit non-zero for any HilError; any other
-exception is a bug and keeps its traceback.
+exception is a bug: one line too, its traceback on request (:func:`exit_status`).
 """
+
+import sys
+from collections.abc import Callable
 
 
 class HilError(Exception):
@@ -59,3 +62,27 @@ class SafetyTripError(HilError):
 
 class RecordingError(HilError):
     """A demonstration or run file is truncated, foreign or inconsistent."""
+
+
+def exit_status(body: Callable[[], int | None], *, debug: bool = False,
+                debug_hint: str = "run with --debug") -> int:
+    """Run ``body`` and turn what ends it into the project's exit status, one line on stderr:
+    its own status (0 for None); 2 for a HilError; 130 on Ctrl-C; 3 for any other exception
+    (a bug: ``error: internal error: ...``). With ``debug`` the errors propagate, traceback
+    and all. The ``hil`` tool, the studies and the bench scripts all end through it."""
+    try:
+        return int(body() or 0)
+    except HilError as exc:
+        if debug:
+            raise
+        print(f"error: {exc}", file=sys.stderr)
+        return 2
+    except KeyboardInterrupt:
+        print("interrupted", file=sys.stderr)
+        return 130
+    except Exception as exc:  # a bug: still one line for the user, the traceback on request
+        if debug:
+            raise
+        print(f"error: internal error: {type(exc).__name__}: {exc} (a bug; {debug_hint} "
+              "for the traceback)", file=sys.stderr)
+        return 3

@@ -210,3 +210,25 @@ def test_named_cases_in_real_processes(module, args, message):
     p = subprocess.run([sys.executable, *cmd, *args], capture_output=True, text=True, timeout=300)
     assert p.returncode in (1, 2), p
     assert p.stderr.splitlines() == [message]
+
+
+def test_a_study_ends_as_the_tool_does(capsys, monkeypatch):
+    """run_study: the tool's exit policy (hil.errors.exit_status), plus a system error as exit 1."""
+    from hil.experiments.study_cli import run_study
+
+    monkeypatch.delenv("HIL_DEBUG", raising=False)
+
+    def missing():
+        open("/nonexistent/x.json")
+
+    cases = [(lambda: None, 0, ""), (lambda: 5, 5, ""),
+             (lambda: (_ for _ in ()).throw(UsageError("bad")), 2, "error: bad\n"),
+             (missing, 1, "error: /nonexistent/x.json: No such file or directory\n"),
+             (lambda: 1 / 0, 3, "error: internal error: ZeroDivisionError: division by zero "
+                                "(a bug; set HIL_DEBUG=1 for the traceback)\n")]
+    for body, code, err in cases:
+        assert run_study(body) == code
+        assert capsys.readouterr().err == err
+    monkeypatch.setenv("HIL_DEBUG", "1")
+    with pytest.raises(ZeroDivisionError):
+        run_study(lambda: 1 / 0)

@@ -178,24 +178,9 @@ def main(argv: list[str] | None = None) -> int:
 
 
 def _run(args: argparse.Namespace, debug: bool) -> int:
-    from hil.errors import HilError
+    from hil.errors import exit_status
 
-    try:
-        return int(args.func(args) or 0)
-    except HilError as exc:
-        if debug:
-            raise
-        print(f"error: {exc}", file=sys.stderr)
-        return 2
-    except KeyboardInterrupt:
-        print("interrupted", file=sys.stderr)
-        return 130
-    except Exception as exc:  # a bug: still one line for the user, the traceback on request
-        if debug:
-            raise
-        print(f"error: internal error: {type(exc).__name__}: {exc} (a bug; run with --debug "
-              "for the traceback)", file=sys.stderr)
-        return 3
+    return exit_status(lambda: args.func(args), debug=debug)
 
 
 if __name__ == "__main__":

@@ -10,12 +10,14 @@ What can only fail later (a config the run loads, an output it writes) ends thro
 from __future__ import annotations
 
 import argparse
+import os
 import sys
 import tomllib
 from collections.abc import Callable, Iterable
 
+from hil.argtypes import finite_float
 from hil.control.config import EstimatorConfig, load_gains, with_estimator
-from hil.errors import ConfigError, HilError, UsageError
+from hil.errors import HilError, exit_status
 
 SEED_MAX = 2**32 - 1
 
@@ -68,8 +70,6 @@ def comma_choices(allowed: Iterable[str], what: str, *, allow_empty: bool = Fals
 
 def float_list(lo: float, hi: float) -> Callable[[str], list[float]]:
     """A comma-separated, non-empty list of finite numbers within [lo, hi]."""
-    from hil.argtypes import finite_float
-
     one = finite_float(lo, hi)
 
     def parse(text: str) -> list[float]:
@@ -98,22 +98,17 @@ def seed_pairs(text: str) -> list[tuple[int, int]]:
 
 
 def run_study(body: Callable[[], int | None]) -> int:
-    """Run a study's (or a bench script's) body; the exit status: its own (0 for None), 2 for a
-    usage or config error, 1 for any other error the project raises on purpose or the system
-    reports (a full disk), 130 on Ctrl-C."""
-    try:
-        rc = body()
-    except (UsageError, ConfigError) as exc:
-        sys.stderr.write(f"error: {exc}\n")
-        return 2
-    except HilError as exc:
-        sys.stderr.write(f"error: {exc}\n")
-        return 1
-    except OSError as exc:
-        where = f"{exc.filename}: " if exc.filename else ""
-        sys.stderr.write(f"error: {where}{exc.strerror or exc}\n")
-        return 1
-    except KeyboardInterrupt:
-        sys.stderr.write("interrupted\n")
-        return 130
-    return rc or 0
+    """Run a study's (or a bench script's) body and end as the ``hil`` tool does
+    (:func:`hil.errors.exit_status`; ``HIL_DEBUG=1`` for the traceback), except that what the
+    system reports (a missing file, a full disk) is one ``error:`` line and exit 1, not a bug."""
+
+    def body_or_system_error() -> int | None:
+        try:
+            return body()
+        except OSError as exc:
+            where = f"{exc.filename}: " if exc.filename else ""
+            sys.stderr.write(f"error: {where}{exc.strerror or exc}\n")
+            return 1
+
+    return exit_status(body_or_system_error, debug=bool(os.environ.get("HIL_DEBUG")),
+                       debug_hint="set HIL_DEBUG=1")
