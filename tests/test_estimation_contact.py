@@ -127,15 +127,15 @@ def test_position_cycle_reconverges_within_20_ms_median_40_ms_worst(sample):
 
 @pytest.mark.slow
 @pytest.mark.timeout(900)
-@pytest.mark.parametrize("sample", [s for s in load_samples() if s != "wood_blocks"])
-def test_force_cycle_reconverges_within_20_ms_median_40_ms_worst_on_the_samples_that_meet_it(sample):
-    """MRS replay of a force-cycle (FORCE_HANDOVER) demonstration: the samples on which the issue's
-    targets are met. Measured (python -m hil.experiments.reconvergence --cycles force), median /
-    worst: balloons 14.2 / 19.7 ms, puffs 17.4 / 18.5, sponges 14.2 / 18.1, vinyl balls 10.5 / 10.6,
-    soft springs 11.6 / 12.3, hard springs 11.2 / 12.1, erasers 10.4 / 11.7. Before the Coulomb term
-    was taken on the window's own x'_f and the samples near standstill weighted down, balloons
-    took 51.7 / 54.6 ms, puffs 18.8 / 49.0, hard springs 10.4 / 43.8, erasers 9.6 / 40.9 ms. Wood
-    blocks (32.9 / 42.0 ms) still miss (docs/control.md)."""
+@pytest.mark.parametrize("sample", list(load_samples()))
+def test_force_cycle_reconverges_within_20_ms_median_40_ms_worst(sample):
+    """MRS replay of a force-cycle (FORCE_HANDOVER) demonstration, every Table 2 sample. Measured
+    (python -m hil.experiments.reconvergence --cycles force), median / worst: balloons 10.2 / 28.8 ms,
+    puffs 14.6 / 19.0, sponges 14.2 / 18.2, vinyl balls 11.2 / 11.5, soft springs 10.5 / 11.6, hard
+    springs 12.7 / 16.0, erasers 10.1 / 10.6, wood blocks 12.3 / 12.9. Before the transient term,
+    the actuation alignment and the late-edge hold (docs/control.md, item 8) wood blocks took
+    32.9 / 42.0 ms; before the Coulomb term was taken on the window's own x'_f and the samples near
+    standstill weighted down, balloons took 51.7 / 54.6 ms."""
     t_ms = _reconvergence_ms("contact", sample, "force")
     assert len(t_ms) == 5
     assert np.median(t_ms) <= 20.0
@@ -144,16 +144,38 @@ def test_force_cycle_reconverges_within_20_ms_median_40_ms_worst_on_the_samples_
 
 @pytest.mark.slow
 @pytest.mark.timeout(900)
-def test_the_contact_window_keeps_wood_blocks_closing_through_the_hold():
-    """Wood blocks' force cycle: in the hold the finger stands still for tens of ms at a time, and
-    a window of the paper's 0.1 s slides the closing out: K wanders over 10% off late in the fifth
-    grasp (measured 42.0 32.9 25.3 22.5 194.6 ms). The contact window (0.15 s) keeps it: measured
-    42.0 32.9 25.3 22.5 33.3 ms. Still over the issue's 20 ms median (docs/control.md)."""
-    t_ms = _reconvergence_ms("contact", "wood_blocks", "force")
-    assert len(t_ms) == 5
-    assert t_ms.max() <= 50.0
-    t_short = _reconvergence_ms("contact", "wood_blocks", "force", contact_window_s=0.1)
-    assert t_short.max() >= 100.0
+@pytest.mark.parametrize("sample", ["wood_blocks", "balloons"])
+def test_the_force_cycle_targets_hold_over_other_noise_seeds(sample):
+    """The two samples that missed longest, on plant-noise seed pairs other than the default,
+    their 15 contacts pooled. Measured over 12 pairs (1:3 .. 23:24, 60 contacts): wood blocks
+    12.2 / 13.0 ms, balloons 10.5 / 29.6 ms; per pair (5 contacts) the balloons' median is
+    9.5-20.1 ms, over 20 on one pair (21:22, here)."""
+    g = with_estimator(load_gains(), "contact")
+    t_ms = []
+    for demo_seed, replay_seed in [(5, 6), (11, 12), (21, 22)]:
+        rc = reconvergence_s(cycle_replay_log(g, sample, "force", demo_seed=demo_seed, replay_seed=replay_seed),
+                             RATE_HZ)
+        assert all(ok for _, ok in rc) and len(rc) == 5
+        t_ms += [t * 1e3 for t, _ in rc]
+    assert np.median(t_ms) <= 20.0 and max(t_ms) <= 40.0, t_ms
+
+
+@pytest.mark.slow
+@pytest.mark.timeout(900)
+def test_the_transient_term_is_what_brings_wood_blocks_force_cycle_under_20_ms():
+    """Without the filters' start-up transient in the fit (transient_term = false) the impact's
+    samples, the only ones that move on a stiff sample pressed gently, pull K 30-70% low for the
+    first 30-40 ms of every grasp: measured 37.5 38.2 35.6 35.2 37.9 ms."""
+    assert np.median(_reconvergence_ms("contact", "wood_blocks", "force", transient_term=False)) >= 25.0
+
+
+@pytest.mark.slow
+@pytest.mark.timeout(900)
+def test_the_actuation_alignment_keeps_the_balloons_fast_closing_inside_10_percent():
+    """Without the RFOB force aligned with the one period of actuation delay
+    (actuation_delay_periods = 0) the balloons' second grasp sits just outside 10% through the
+    fast closing after the hand-over: measured worst 48.8 ms against 28.8 ms."""
+    assert _reconvergence_ms("contact", "balloons", "force", actuation_delay_periods=0).max() >= 40.0
 
 
 @pytest.mark.slow

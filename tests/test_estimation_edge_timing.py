@@ -38,11 +38,13 @@ def test_a_slow_press_is_tracked_closer_than_the_reading_and_never_leaves_its_ce
     readings, refined = _refined(ramp)
     err_reading = np.sqrt(np.mean((readings - ramp)[1000:] ** 2))
     assert np.sqrt(np.mean((refined - ramp)[1000:] ** 2)) < err_reading / 50   # measured 1/135: regular motion
-    # with a 3 Hz wobble the intervals are irregular near its turns and the estimate holds there
+    # with a 3 Hz wobble the intervals are irregular near its turns and the estimate holds there;
+    # it also holds wherever an edge comes later than the last interval (the wobble slowing):
+    # measured 1/1.38 (1/2.1 before that rule, which the impacts of force cycles need: next test)
     wobble = ramp + 0.001 * np.sin(2 * math.pi * 3 * t)
     readings, refined = _refined(wobble)
     err_reading = np.sqrt(np.mean((readings - wobble)[1000:] ** 2))
-    assert np.sqrt(np.mean((refined - wobble)[1000:] ** 2)) < err_reading / 1.6  # measured 1/2.1
+    assert np.sqrt(np.mean((refined - wobble)[1000:] ** 2)) < err_reading / 1.25
     assert np.all(refined >= readings) and np.all(refined <= readings + STEP_RAD)
 
 
@@ -60,3 +62,21 @@ def test_at_a_reversal_the_estimate_stops_and_on_an_edge_it_is_on_the_crossed_bo
     assert np.ptp(refined[down[0]:down[1]]) < 1e-12 and np.ptp(refined[down[1]:down[2]]) < 1e-12
     assert refined[down[2] + 5] < refined[down[2]]
     assert np.all(refined <= readings + STEP_RAD)
+
+
+def test_when_the_next_edge_is_late_the_estimate_holds_at_the_crossed_boundary():
+    """An impact: the finger closes at 1.5 rad/s (an edge every 2 ticks) and stops dead 0.4 of a
+    step into a cell. Once the next edge is later than the last interval the finger has slowed,
+    and the estimate holds at the boundary it crossed (0.4 step off) instead of running on to the
+    cell's far end (0.6 step off, where the old rule kept it until the next edge)."""
+    v = 1.5
+    n_move = int(round((20.4 * STEP_RAD / v) * RATE_HZ))
+    x = np.concatenate([v * np.arange(n_move) / RATE_HZ, np.full(200, v * n_move / RATE_HZ)])
+    readings, refined = _refined(x)
+    last_edge = int(np.flatnonzero(np.diff(readings))[-1]) + 1
+    boundary = readings[last_edge]
+    # while edges come on time it runs ahead with the motion, inside the cell
+    assert refined[last_edge + 1] > boundary
+    # from one interval (2 ticks) after the last edge on: at the crossed boundary
+    assert np.all(np.abs(refined[last_edge + 3:] - boundary) < 1e-12)
+    assert np.all(np.abs(refined[last_edge + 3:] - x[last_edge + 3:]) < 0.5 * STEP_RAD)

@@ -88,11 +88,17 @@ class EstimatorConfig(StrictModel):
     d_ridge_rad_s: float = Field(0.003, gt=0, le=1000)
     # weighted fit: a sample weighs noise^2 / (noise^2 + u^2), u = Fc (1 - tanh(|x'_f| / doubt)),
     # the Coulomb term's doubt where the filtered velocity's sign is unknown; doubt 0: unweighted
-    friction_doubt_rad_s: float = Field(0.5, ge=0, le=100)
+    friction_doubt_rad_s: float = Field(1.0, ge=0, le=100)
     force_noise_nm: float = Field(0.00025, gt=0, le=10)
     # the encoder's step at the joint (rad; configs/motor.toml: 2 pi / (counts x gear)): the
     # regressors use the edge-timed position (hil.estimation.contact); 0: the reading as it is
     encoder_step_rad: float = Field(3.1028e-4, ge=0, le=1)
+    # after each restart the window also fits the Q(s)^2 filters' start-up transient, a term a^k
+    # (hil.estimation.contact); false: it is not fitted
+    transient_term: bool = True
+    # periods between a torque's computation and its action at the bench (configs/motor.toml's
+    # actuation_delay_periods, as identified): the RFOB force is aligned with it; 0: as the RFOB has it
+    actuation_delay_periods: int = Field(1, ge=0, le=1)
 
     @property
     def fit_window_key(self) -> str:
@@ -114,7 +120,7 @@ class EstimatorConfig(StrictModel):
             "separate_md",
             "highpass_hz",
             "md_memory_s", "md_carry_s", "md_min_s", "md_every", "md_skip_s", "quad_ridge_rad", "d_ridge_rad_s",
-            "friction_doubt_rad_s", "force_noise_nm", "encoder_step_rad")}
+            "friction_doubt_rad_s", "force_noise_nm", "encoder_step_rad", "transient_term", "actuation_delay_periods")}
 
 
 class AdaptationConfig(StrictModel):

@@ -103,6 +103,17 @@ CONTACT_FIELDS = [
     ("noise2", "f8"),            # ... against this force noise floor, squared (N m)^2
     ("zq", "f8"),                # Q(s) applied to x''_f
     ("x3", "f8"), ("x4", "f8"), ("qy", "f8"), ("qp0", "f8"), ("qp1", "f8"),  # window sums of x^3, x^4, x^2 y, ..
+    # the filters' start-up transient after a restart (module docstring): a term a^k, k ticks from
+    # the restart's oldest sample, fitted beside D, K, C, H while the window holds such samples
+    ("tr_on", "i8"),             # 1: fit it
+    ("tr_len", "i8"),            # the term is 0 from k = tr_len on (a^k < 1e-9)
+    ("tr_drop", "i8"),           # it leaves the fit once the window's oldest sample has a^k < 1e-3
+    ("tr_next", "i8"),           # k of the next sample
+    ("tr_active", "i8"),         # 1 while it is in the fit
+    ("ts", "f8"), ("tx", "f8"), ("tq", "f8"), ("tv", "f8"), ("ta", "f8"), ("ty", "f8"), ("tg", "f8"),
+    # weighted window sums of a^k times 1, x, x^2, x', x'', y and a^k
+    ("act_delay", "i8"),         # 1: the RFOB force is aligned with one period of actuation delay
+    ("dq", "f8"),                # Q of the RFOB's torque step (that alignment)
 ]
 
 METHOD_PAPER = 0
@@ -117,7 +128,8 @@ def init_contact(r, method: str, period_s: float, *, contact_on_nm: float, conta
                  step_nm: float = 0.0, step_rel: float = 0.0, step_s: float = 0.002, step_min_s: float = 0.01,
                  rfob_inertia_kgm2: float = 0.0, rfob_coulomb_nm: float = 0.0,
                  rfob_smoothing_rad_s: float = 0.01, friction_doubt_rad_s: float = 0.0,
-                 force_noise_nm: float = 0.001, encoder_step_rad: float = 0.0) -> None:
+                 force_noise_nm: float = 0.001, encoder_step_rad: float = 0.0, transient_term: bool = False,
+                 actuation_delay_periods: int = 0) -> None:
     """Write the contact settings into the estimator record ``r`` (one row)."""
     r["method"] = METHODS[method]
     r["contact_on_nm"] = contact_on_nm
@@ -146,6 +158,13 @@ def init_contact(r, method: str, period_s: float, *, contact_on_nm: float, conta
     r["enc_step"] = encoder_step_rad
     r["noise2"] = force_noise_nm ** 2
     r["rfob_w"] = rfob_smoothing_rad_s
+    gt = r["g"] * period_s  # the pole a = exp(-g T): a^k < eps from k = ln(1/eps) / (g T)
+    r["tr_on"] = 1 if transient_term and gt > 0 else 0
+    r["tr_len"] = int(math.ceil(math.log(1e9) / gt)) if gt > 0 else 0
+    r["tr_drop"] = int(math.ceil(math.log(1e3) / gt)) if gt > 0 else 0
+    if actuation_delay_periods not in (0, 1):
+        raise ValueError(f"actuation_delay_periods {actuation_delay_periods}: 0 or 1")
+    r["act_delay"] = actuation_delay_periods
 
 
 @njit(cache=True)
@@ -261,6 +280,33 @@ def _extra_row(r, ring, i, sign):
 
 
 @njit(cache=True)
+def _tr_add(r, k, p0, p1, p2, y, weight):
+    """Add (weight > 0) or remove (weight < 0) the sample with transient index k to the term's sums."""
+    if k < 0 or k >= r.tr_len:
+        return
+    wf = weight * r.a ** k
+    r.ts += wf
+    r.tx += wf * p2
+    r.tq += wf * p2 * p2
+    r.tv += wf * p1
+    r.ta += wf * p0
+    r.ty += wf * y
+    r.tg += wf * r.a ** k
+
+
+@njit(cache=True)
+def _tr_row(r, ring, i, k, sign):
+    """:func:`_tr_add` of ring row i (which holds sqrt(w) times the sample, column 3: sqrt(w))."""
+    s = ring[i, 3]
+    _tr_add(r, k, ring[i, 0] / s, ring[i, 1] / s, ring[i, 2] / s, ring[i, 4] / s, sign * s * s)
+
+
+@njit(cache=True)
+def _tr_zero(r):
+    r.ts = r.tx = r.tq = r.tv = r.ta = r.ty = r.tg = 0.0
+
+
+@njit(cache=True)
 def _onset_samples(r, ring):
     """How many of the window's newest samples already touch: those since the filtered force
     last was below ``onset_nm`` (the detector's threshold is crossed some ms after the onset)."""
@@ -308,6 +354,12 @@ def _restart(r, ring, normal, rhs, keep):
     r.x3 = r.x4 = r.qy = r.qp0 = r.qp1 = 0.0
     for i in range(keep):
         _extra_row(r, ring, i, 1.0)
+    if r.tr_on == 1:  # the kept samples are k = 0 .. keep - 1 of the new transient
+        _tr_zero(r)
+        for i in range(keep):
+            _tr_row(r, ring, i, i, 1.0)
+        r.tr_next = keep
+        r.tr_active = 1
     r.restarts += 1
     r.restarted = 1
 
@@ -329,6 +381,13 @@ def _refresh_live(r, ring, normal, rhs):
             for b in range(4):
                 normal[a, b] += pa * ring[i, b]
         _extra_row(r, ring, i, 1.0)
+    if r.tr_active == 1:
+        _tr_zero(r)
+        for k in range(r.count):
+            i = r.idx - r.count + k
+            if i < 0:
+                i += n
+            _tr_row(r, ring, i, r.tr_next - r.count + k, 1.0)
 
 
 @njit(cache=True)
@@ -337,9 +396,11 @@ def edge_timed_position(r, x):
     reading changes, the finger is at the boundary it crossed (the new reading moving up, the old
     one moving down); between changes it moves on at the last edge-to-edge velocity, kept inside
     the reading's cell [x, x + step]. The velocity is used only while the motion is regular: the
-    last two intervals between edges in one direction within a factor of 2 of each other. After a
-    reversal, or in stick-slip (a burst across a cell, then a stop: the stiff samples under force
-    control), the estimate holds at the crossed boundary instead of running on to the next one.
+    last two intervals between edges in one direction within a factor of 2 of each other, and no
+    longer after the last edge than the last interval. After a reversal, in stick-slip (a burst
+    across a cell, then a stop: the stiff samples under force control) or once the next edge is
+    late (the finger slowed: an impact), the estimate holds at the crossed boundary instead of
+    running on to the next one.
     On a regular slow ramp it is two orders of magnitude closer to the finger than the reading,
     on a slow wobbling press about 2 times (tests/test_estimation_edge_timing.py)."""
     if r.er_started == 0:
@@ -365,6 +426,10 @@ def edge_timed_position(r, x):
         r.er_tick = r.er_k
         r.er_dir = d
         r.er_last = x
+    if r.er_v != 0.0 and r.er_k - r.er_tick > r.er_span:
+        # no edge within the last interval: the motion has slowed (an impact, a stop), so the
+        # finger is not where the last velocity would put it; hold at the boundary it crossed
+        return r.er_edge
     xr = r.er_edge + r.er_v * (r.er_k - r.er_tick) / r.inv_period
     if xr < x:
         return x
@@ -431,6 +496,13 @@ def contact_step(r, ring, normal, rhs, work, p0, p1, p2, y, force_nm, position_r
     if r.count >= r.n_window:  # the sample leaving the window leaves the extra sums too
         i = r.idx
         _extra_row(r, ring, i, -1.0)
+        if r.tr_active == 1:
+            k = r.tr_next - r.n_window
+            if k >= r.tr_drop:  # what is left of the transient is below 0.1% of its start
+                r.tr_active = 0
+                _tr_zero(r)
+            else:
+                _tr_row(r, ring, i, k, -1.0)
     # weighted least squares: where |x'_f| is too small for its sign to be known, the Coulomb
     # term (a step of 2 Fc between the signs) may be wrong by up to Fc; such samples weigh as a
     # force noise of that size against the floor (hil.experiments.error_budget)
@@ -439,6 +511,9 @@ def contact_step(r, ring, normal, rhs, work, p0, p1, p2, y, force_nm, position_r
         u = r.rfob_fc * (1.0 - math.tanh(abs(p1) / r.doubt_v))
         w = r.noise2 / (r.noise2 + u * u)
     _extra_sums(r, p0, p1, p2, y, w)
+    if r.tr_active == 1:
+        _tr_add(r, r.tr_next, p0, p1, p2, y, w)
+        r.tr_next += 1
     sw = math.sqrt(w)
     window_add_scaled(r, ring, normal, rhs, sw * p0, sw * p1, sw * p2, sw, sw * y)
     if r.since_refresh == 0:  # window_add recomputed its sums: redo them, and the extra ones, exactly
@@ -487,13 +562,36 @@ def _solve_tangent(r, normal, rhs, work, m, d0, x0, d_weight2):
     a[2, 2] = u4 + s0 * r.quad_ridge4
     a[2, 3] = u2
     a[3, 3] = s0
-    for i in range(4):
-        for j in range(i):
-            a[i, j] = a[j, i]
     b[0] = rhs[1] - m * normal[0, 1] + lam_d * d0
     b[1] = y1 + c * y0
     b[2] = y2 + c * (2.0 * y1 + c * y0)
     b[3] = y0
+    if r.tr_active == 1 and r.tg > 0.0:
+        # the transient term's coefficient eliminated (Schur complement): a - q q' / tg,
+        # b - q ty / tg, with q its cross sums with D, K, C, H (u = x + c) and ty its rhs
+        q0 = r.tv
+        q1 = r.tx + c * r.ts
+        q2 = r.tq + c * (2.0 * r.tx + c * r.ts)
+        q3 = r.ts
+        ty = r.ty - m * r.ta
+        inv = 1.0 / r.tg
+        a[0, 0] -= q0 * q0 * inv
+        a[0, 1] -= q0 * q1 * inv
+        a[0, 2] -= q0 * q2 * inv
+        a[0, 3] -= q0 * q3 * inv
+        a[1, 1] -= q1 * q1 * inv
+        a[1, 2] -= q1 * q2 * inv
+        a[1, 3] -= q1 * q3 * inv
+        a[2, 2] -= q2 * q2 * inv
+        a[2, 3] -= q2 * q3 * inv
+        a[3, 3] -= q3 * q3 * inv
+        b[0] -= q0 * ty * inv
+        b[1] -= q1 * ty * inv
+        b[2] -= q2 * ty * inv
+        b[3] -= q3 * ty * inv
+    for i in range(4):
+        for j in range(i):
+            a[i, j] = a[j, i]
     out = work[4]
     if not solve_scaled_cholesky(a, b, work, r.min_pivot, out):
         r.status = STATUS_ILL_CONDITIONED  # keep the last estimate

@@ -99,9 +99,11 @@ class EstimatorBuffers:
 
 
 @njit(cache=True)
-def estimator_step(e, ring, normal, rhs, work, position_rad, force_nm, rfob_coulomb_nm):
+def estimator_step(e, ring, normal, rhs, work, position_rad, force_nm, rfob_coulomb_nm, rfob_tau_step_nm=0.0):
     """Take one sample of (position, RFOB force, and the Coulomb friction the RFOB subtracted
-    in it: the contact method re-evaluates that term); update the estimate. Returns status."""
+    in it: the contact method re-evaluates that term; the change of the torque the RFOB was
+    given from the tick before: the contact method can align it with the actuation delay);
+    update the estimate. Returns status."""
     r = e[0]
     if not (math.isfinite(position_rad) and math.isfinite(force_nm)):
         r.n_rejected += 1
@@ -109,7 +111,13 @@ def estimator_step(e, ring, normal, rhs, work, position_rad, force_nm, rfob_coul
         return r.status
     a = r.a
     r.y1, r.y2, p0, p1, p2 = cascade_step(a, r.g, position_rad, r.y1, r.y2)  # x''_f, x'_f, x_f
-    r.ff = a * r.ff + (1.0 - a) * force_nm
+    f_in = force_nm
+    if r.method == METHOD_CONTACT and r.act_delay == 1:
+        # the RFOB took the last torque as acting over the last period; with one period of
+        # actuation delay the one before it did: its output is off by Q (tau_prev - tau_prev2)
+        r.dq = a * r.dq + (1.0 - a) * rfob_tau_step_nm
+        f_in = force_nm - r.dq
+    r.ff = a * r.ff + (1.0 - a) * f_in
     y = r.ff
     if r.method == METHOD_CONTACT:
         return contact_step(r, ring, normal, rhs, work, p0, p1, p2, y, force_nm, position_rad, rfob_coulomb_nm)
@@ -147,9 +155,11 @@ class ImpedanceEstimator:
                  method: str = "paper", **contact):
         self.buf = EstimatorBuffers(cutoff_rad_s, window_s, period_s, min_relative_pivot, method, **contact)
 
-    def step(self, position_rad: float, force_nm: float, rfob_coulomb_nm: float = 0.0) -> int:
+    def step(self, position_rad: float, force_nm: float, rfob_coulomb_nm: float = 0.0,
+             rfob_tau_step_nm: float = 0.0) -> int:
         b = self.buf
-        return estimator_step(b.rec, b.ring, b.normal, b.rhs, b.work, position_rad, force_nm, rfob_coulomb_nm)
+        return estimator_step(b.rec, b.ring, b.normal, b.rhs, b.work, position_rad, force_nm, rfob_coulomb_nm,
+                              rfob_tau_step_nm)
 
     @property
     def estimate(self) -> tuple[float, float, float, float]:
