@@ -35,6 +35,21 @@ f_hp = M x''_hp + D x'_hp + K x_hp is fitted by exponentially forgetting least s
 the memory is cut to ``md_carry_s`` (old data discounted, not thrown away: the next grasp
 is usually the same object). The window's fit then solves for K and H with M and D fixed
 (the partitioned normal equations: an exact sub-solve of the same running sums).
+
+The filters' start-up transient (``transient_term``, docs/control.md item 8). The window fits
+Q(s)^2-filtered signals; for 5-10 ms after a touch the filters still remember free space, where
+f = 0 while K x + D x' + H is not, and no D, K, H fits that memory. The memory of the two-state
+cascade is c1 a^k + c2 k a^k (a = e^(-gT), k ticks since any reference), so after each restart a
+term c a^k (k from the restart's oldest sample) is fitted beside D, K, C, H: its coefficient is
+eliminated from the normal equations (Schur complement) with six weighted sums of a^k times the
+regressors, added while a^k > 1e-9 and removed as those samples leave the window; the term leaves
+the fit once the window's oldest sample has a^k < 1e-3. One term, not two: the second also
+absorbed the impact's real damping (measured in docs/control.md).
+
+The actuation delay (``actuation_delay_periods``). The RFOB takes the last computed torque as the
+one that acted over the last period; a bench acts one period later, so the RFOB's output is off
+by Q (tau_prev - tau_prev2), exactly (the observer is linear in the torque).
+hil.estimation.impedance.estimator_step subtracts it before the estimator's own Q.
 """
 
 from __future__ import annotations
@@ -284,14 +299,15 @@ def _tr_add(r, k, p0, p1, p2, y, weight):
     """Add (weight > 0) or remove (weight < 0) the sample with transient index k to the term's sums."""
     if k < 0 or k >= r.tr_len:
         return
-    wf = weight * r.a ** k
+    ak = r.a ** k
+    wf = weight * ak
     r.ts += wf
     r.tx += wf * p2
     r.tq += wf * p2 * p2
     r.tv += wf * p1
     r.ta += wf * p0
     r.ty += wf * y
-    r.tg += wf * r.a ** k
+    r.tg += wf * ak
 
 
 @njit(cache=True)
@@ -402,7 +418,7 @@ def edge_timed_position(r, x):
     late (the finger slowed: an impact), the estimate holds at the crossed boundary instead of
     running on to the next one.
     On a regular slow ramp it is two orders of magnitude closer to the finger than the reading,
-    on a slow wobbling press about 2 times (tests/test_estimation_edge_timing.py)."""
+    on a slow wobbling press about 1.4 times (tests/test_estimation_edge_timing.py)."""
     if r.er_started == 0:
         r.er_started = 1
         r.er_last = x

@@ -11,7 +11,8 @@ contact from its true onset to a few instants after it, with three forces:
   the RFOB assumes: the observer is linear in the torque, so this is exact);
 - ``coulomb-true-v``: ``aligned`` with the RFOB's Coulomb term evaluated on the finger's true
   velocity instead of the pseudo-differentiated one (a simulation-only diagnostic);
-- ``estimator``: what the contact estimator fits today (docs/control.md, items 6 and 7):
+- ``estimator``: what the contact estimator fitted before item 8 (docs/control.md, items 6 and 7;
+  not the actuation alignment or the transient term of item 8):
   ``rfob`` with the RFOB's Coulomb term re-evaluated on x'_f, weighted near standstill, on
   the regressors of the edge-timed position;
 - ``true``: the plant's contact force through the same Q(s)^2.
