@@ -12,6 +12,7 @@ import pytest
 from hil.control.config import load_gains
 from hil.control.observers import make_observer, observer_step
 from hil.estimation.impedance import ImpedanceEstimator
+from hil.experiments.error_budget import lowpass
 
 RATE_HZ = 10_000.0
 G_RAD_S = 800.0
@@ -39,13 +40,7 @@ def _impact(n: int) -> tuple[np.ndarray, np.ndarray]:
                  v0 / w1 * (1 - np.exp(-w1 * tau)) + 0.001 * (1 - np.cos(w2 * tau)))
     v = np.where(t < tc, v0, v0 * np.exp(-w1 * tau) + 0.001 * w2 * np.sin(w2 * tau))
     f = np.where(x > 0, np.maximum(0.0, K_NM_PER_RAD * x + D_NMS_PER_RAD * v), 0.0)
-    a = math.exp(-G_RAD_S / RATE_HZ)
-    q = np.empty(n)
-    s = 0.0
-    for i in range(n):
-        s = a * s + (1 - a) * f[i]
-        q[i] = s
-    return x, q
+    return x, lowpass(f, math.exp(-G_RAD_S / RATE_HZ))   # f starts at 0, as the RFOB's state
 
 
 @pytest.mark.parametrize("term", [True, False])
