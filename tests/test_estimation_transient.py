@@ -91,7 +91,8 @@ def test_the_alignment_gives_the_force_the_rfob_would_have_had_with_the_torque_t
     must equal that of an RFOB fed the acting torque, to rounding."""
     rng = np.random.default_rng(7)
     n = 3000
-    tau = np.cumsum(rng.normal(0.0, 0.002, n))          # a wandering torque command (N m)
+    # a wandering torque command (N m), from 0 as a controller's (the estimator starts from 0 too)
+    tau = np.concatenate([[0.0], np.cumsum(rng.normal(0.0, 0.002, n - 1))])
     vel = 0.3 * np.sin(np.arange(n) / 200.0)             # a velocity for the friction terms
     obs = load_gains().observer
     j = obs.nominal_inertia_kgm2 + obs.rfob_inertia_error_kgm2
@@ -107,8 +108,8 @@ def test_the_alignment_gives_the_force_the_rfob_would_have_had_with_the_torque_t
     for k in range(2, n):
         f_assumed = observer_step(as_assumed, tau[k - 1], vel[k])   # the controller's tau_prev
         f_acted = observer_step(as_acted, tau[k - 2], vel[k])       # what the plant moved under
-        aligned.step(0.001 * k, f_assumed, 0.0, tau[k - 1] - tau[k - 2])
-        unaligned.step(0.001 * k, f_assumed, 0.0, tau[k - 1] - tau[k - 2])
+        aligned.step(0.001 * k, f_assumed, 0.0, tau[k - 1])          # the RFOB's torque
+        unaligned.step(0.001 * k, f_assumed, 0.0, tau[k - 1])
         reference.step(0.001 * k, f_acted, 0.0, 0.0)
         ref = reference.buf.rec[0]["ff"]
         d_aligned.append(aligned.buf.rec[0]["ff"] - ref)
@@ -124,7 +125,8 @@ def test_an_actuation_delay_other_than_0_or_1_is_refused():
 
 def test_the_controller_gives_the_estimator_the_step_of_the_torque_its_rfob_was_given():
     """Per tick the RFOB takes tau_prev (the torque computed one tick before); the estimator's
-    alignment state must be Q of tau_prev - tau_prev2 over the run's own torques."""
+    alignment state must be Q of tau_prev - tau_prev2 over the run's own torques, and the torque it
+    remembers the RFOB's."""
     from hil.control.commands import paper_position_command
     from hil.control.method import Controller, ControlMode
     from hil.sim.plant import SimulatedGripper, load_plant_config
@@ -141,6 +143,7 @@ def test_the_controller_gives_the_estimator_the_step_of_the_torque_its_rfob_was_
         tau = ctrl.step(grip.measured_position_rad)
         dq = a * dq + (1 - a) * (taus[-1] - taus[-2])    # this tick's RFOB input and the one before
         assert abs(ctrl.estimator.rec[0]["dq"] - dq) < 1e-15
+        assert ctrl.estimator.rec[0]["tau_last"] == taus[-1]
         grip.step_joint(tau)
         taus.append(tau)
     assert np.max(np.abs(np.diff(taus))) > 1e-3           # the torque did move

@@ -106,7 +106,6 @@ CTRL_DTYPE = np.dtype(
         ("k_for", "f8"),
         ("period_s", "f8"),
         ("tau_prev", "f8"),
-        ("tau_prev2", "f8"),         # the torque of the tick before (the estimator's actuation alignment)
         ("tick", "i8"),
     ]
     + HANDOVER_FIELDS
@@ -147,7 +146,7 @@ def controller_tick(
     x_fb = lowpass_step(fb_x, x_meas_rad)
     f_fb = lowpass_step(fb_f, f_rfob)
     estimator_step(est, est_ring, est_normal, est_rhs, est_work, x_meas_rad, f_rfob, rfob[0].coulomb_out_nm,
-                   r.tau_prev - r.tau_prev2)
+                   r.tau_prev)
     e = est[0]
     alpha = 1.0
     if r.mode == 3:  # ADAPTIVE: blend A (cols 0-3) and B (cols 4-7), eqs. (10)-(18)
@@ -174,7 +173,6 @@ def controller_tick(
     f_ref = force_reference_nm(w_pos, w_for, r.jn, r.k_pos, r.k_vel, r.k_for, e_pos, e_dot, f_cmd, f_fb, f_dis)
     noise = excitation_step(exc, exc_ring, omega, k, f_dis)
     tau = f_ref + noise
-    r.tau_prev2 = r.tau_prev
     r.tau_prev = tau
     r.tick = k + 1
     o = out[0]

@@ -49,7 +49,8 @@ absorbed the impact's real damping (measured in docs/control.md).
 The actuation delay (``actuation_delay_periods``). The RFOB takes the last computed torque as the
 one that acted over the last period; a bench acts one period later, so the RFOB's output is off
 by Q (tau_prev - tau_prev2), exactly (the observer is linear in the torque).
-hil.estimation.impedance.estimator_step subtracts it before the estimator's own Q.
+hil.estimation.impedance.estimator_step, given the RFOB's torque each tick, subtracts it before
+the estimator's own Q.
 """
 
 from __future__ import annotations
@@ -123,12 +124,13 @@ CONTACT_FIELDS = [
     ("tr_on", "i8"),             # 1: fit it
     ("tr_len", "i8"),            # the term is 0 from k = tr_len on (a^k < 1e-9)
     ("tr_drop", "i8"),           # it leaves the fit once the window's oldest sample has a^k < 1e-3
-    ("tr_next", "i8"),           # k of the next sample
+    ("tr_next", "i8"),           # k of the next sample: samples since the last restart
     ("tr_active", "i8"),         # 1 while it is in the fit
     ("ts", "f8"), ("tx", "f8"), ("tq", "f8"), ("tv", "f8"), ("ta", "f8"), ("ty", "f8"), ("tg", "f8"),
     # weighted window sums of a^k times 1, x, x^2, x', x'', y and a^k
     ("act_delay", "i8"),         # 1: the RFOB force is aligned with one period of actuation delay
-    ("dq", "f8"),                # Q of the RFOB's torque step (that alignment)
+    ("dq", "f8"),                # Q of the RFOB's torque step (that alignment) ...
+    ("tau_last", "f8"),          # ... from the torque it was given the tick before
 ]
 
 METHOD_PAPER = 0
@@ -288,10 +290,19 @@ def _extra_sums(r, p0, p1, p2, y, weight):
 
 
 @njit(cache=True)
-def _extra_row(r, ring, i, sign):
-    """The extra sums of ring row i, which holds sqrt(w) times the sample (column 3: sqrt(w))."""
+def _sample_sums(r, k, p0, p1, p2, y, weight):
+    """Add (weight > 0) or remove (weight < 0) one sample, transient index k, to the sums kept
+    beside the window's: the extra ones and, while it is in the fit, the transient term's."""
+    _extra_sums(r, p0, p1, p2, y, weight)
+    if r.tr_active == 1:
+        _tr_add(r, k, p0, p1, p2, y, weight)
+
+
+@njit(cache=True)
+def _row_sums(r, ring, i, k, sign):
+    """:func:`_sample_sums` of ring row i, which holds sqrt(w) times the sample (column 3: sqrt(w))."""
     s = ring[i, 3]
-    _extra_sums(r, ring[i, 0] / s, ring[i, 1] / s, ring[i, 2] / s, ring[i, 4] / s, sign * s * s)
+    _sample_sums(r, k, ring[i, 0] / s, ring[i, 1] / s, ring[i, 2] / s, ring[i, 4] / s, sign * s * s)
 
 
 @njit(cache=True)
@@ -308,13 +319,6 @@ def _tr_add(r, k, p0, p1, p2, y, weight):
     r.ta += wf * p0
     r.ty += wf * y
     r.tg += wf * ak
-
-
-@njit(cache=True)
-def _tr_row(r, ring, i, k, sign):
-    """:func:`_tr_add` of ring row i (which holds sqrt(w) times the sample, column 3: sqrt(w))."""
-    s = ring[i, 3]
-    _tr_add(r, k, ring[i, 0] / s, ring[i, 1] / s, ring[i, 2] / s, ring[i, 4] / s, sign * s * s)
 
 
 @njit(cache=True)
@@ -368,14 +372,11 @@ def _restart(r, ring, normal, rhs, keep):
     r.since_refresh = 0
     refresh_sums(ring, keep, normal, rhs)
     r.x3 = r.x4 = r.qy = r.qp0 = r.qp1 = 0.0
+    _tr_zero(r)
+    r.tr_active = r.tr_on
+    r.tr_next = keep  # the kept samples are k = 0 .. keep - 1 of the new transient
     for i in range(keep):
-        _extra_row(r, ring, i, 1.0)
-    if r.tr_on == 1:  # the kept samples are k = 0 .. keep - 1 of the new transient
-        _tr_zero(r)
-        for i in range(keep):
-            _tr_row(r, ring, i, i, 1.0)
-        r.tr_next = keep
-        r.tr_active = 1
+        _row_sums(r, ring, i, i, 1.0)
     r.restarts += 1
     r.restarted = 1
 
@@ -387,6 +388,7 @@ def _refresh_live(r, ring, normal, rhs):
     normal[:, :] = 0.0
     rhs[:] = 0.0
     r.x3 = r.x4 = r.qy = r.qp0 = r.qp1 = 0.0
+    _tr_zero(r)
     for k in range(r.count):
         i = r.idx - r.count + k
         if i < 0:
@@ -396,14 +398,7 @@ def _refresh_live(r, ring, normal, rhs):
             rhs[a] += pa * ring[i, 4]
             for b in range(4):
                 normal[a, b] += pa * ring[i, b]
-        _extra_row(r, ring, i, 1.0)
-    if r.tr_active == 1:
-        _tr_zero(r)
-        for k in range(r.count):
-            i = r.idx - r.count + k
-            if i < 0:
-                i += n
-            _tr_row(r, ring, i, r.tr_next - r.count + k, 1.0)
+        _row_sums(r, ring, i, r.tr_next - r.count + k, 1.0)
 
 
 @njit(cache=True)
@@ -510,15 +505,11 @@ def contact_step(r, ring, normal, rhs, work, p0, p1, p2, y, force_nm, position_r
     if r.separate_md == 1:
         band_update(r, p0, p1, p2, y)
     if r.count >= r.n_window:  # the sample leaving the window leaves the extra sums too
-        i = r.idx
-        _extra_row(r, ring, i, -1.0)
-        if r.tr_active == 1:
-            k = r.tr_next - r.n_window
-            if k >= r.tr_drop:  # what is left of the transient is below 0.1% of its start
-                r.tr_active = 0
-                _tr_zero(r)
-            else:
-                _tr_row(r, ring, i, k, -1.0)
+        k = r.tr_next - r.n_window
+        if r.tr_active == 1 and k >= r.tr_drop:  # what is left of the transient is below 0.1% of its start
+            r.tr_active = 0
+            _tr_zero(r)
+        _row_sums(r, ring, r.idx, k, -1.0)
     # weighted least squares: where |x'_f| is too small for its sign to be known, the Coulomb
     # term (a step of 2 Fc between the signs) may be wrong by up to Fc; such samples weigh as a
     # force noise of that size against the floor (hil.experiments.error_budget)
@@ -526,10 +517,8 @@ def contact_step(r, ring, normal, rhs, work, p0, p1, p2, y, force_nm, position_r
     if r.doubt_v > 0.0:
         u = r.rfob_fc * (1.0 - math.tanh(abs(p1) / r.doubt_v))
         w = r.noise2 / (r.noise2 + u * u)
-    _extra_sums(r, p0, p1, p2, y, w)
-    if r.tr_active == 1:
-        _tr_add(r, r.tr_next, p0, p1, p2, y, w)
-        r.tr_next += 1
+    _sample_sums(r, r.tr_next, p0, p1, p2, y, w)
+    r.tr_next += 1
     sw = math.sqrt(w)
     window_add_scaled(r, ring, normal, rhs, sw * p0, sw * p1, sw * p2, sw, sw * y)
     if r.since_refresh == 0:  # window_add recomputed its sums: redo them, and the extra ones, exactly

@@ -99,11 +99,11 @@ class EstimatorBuffers:
 
 
 @njit(cache=True)
-def estimator_step(e, ring, normal, rhs, work, position_rad, force_nm, rfob_coulomb_nm, rfob_tau_step_nm=0.0):
+def estimator_step(e, ring, normal, rhs, work, position_rad, force_nm, rfob_coulomb_nm, rfob_tau_nm=0.0):
     """Take one sample of (position, RFOB force, and the Coulomb friction the RFOB subtracted
-    in it: the contact method re-evaluates that term; the change of the torque the RFOB was
-    given from the tick before: the contact method can align it with the actuation delay);
-    update the estimate. Returns status."""
+    in it: the contact method re-evaluates that term; the torque the RFOB was given: the
+    contact method can align the force with the actuation delay); update the estimate.
+    Returns status."""
     r = e[0]
     if not (math.isfinite(position_rad) and math.isfinite(force_nm)):
         r.n_rejected += 1
@@ -115,7 +115,8 @@ def estimator_step(e, ring, normal, rhs, work, position_rad, force_nm, rfob_coul
     if r.method == METHOD_CONTACT and r.act_delay == 1:
         # the RFOB took the last torque as acting over the last period; with one period of
         # actuation delay the one before it did: its output is off by Q (tau_prev - tau_prev2)
-        r.dq = a * r.dq + (1.0 - a) * rfob_tau_step_nm
+        r.dq = a * r.dq + (1.0 - a) * (rfob_tau_nm - r.tau_last)
+        r.tau_last = rfob_tau_nm
         f_in = force_nm - r.dq
     r.ff = a * r.ff + (1.0 - a) * f_in
     y = r.ff
@@ -156,10 +157,10 @@ class ImpedanceEstimator:
         self.buf = EstimatorBuffers(cutoff_rad_s, window_s, period_s, min_relative_pivot, method, **contact)
 
     def step(self, position_rad: float, force_nm: float, rfob_coulomb_nm: float = 0.0,
-             rfob_tau_step_nm: float = 0.0) -> int:
+             rfob_tau_nm: float = 0.0) -> int:
         b = self.buf
         return estimator_step(b.rec, b.ring, b.normal, b.rhs, b.work, position_rad, force_nm, rfob_coulomb_nm,
-                              rfob_tau_step_nm)
+                              rfob_tau_nm)
 
     @property
     def estimate(self) -> tuple[float, float, float, float]:
