@@ -202,9 +202,10 @@ def test_paper_window_takes_about_100_ms_and_contact_beats_it_in_force_cycles():
     assert np.median(_reconvergence_ms("contact", "puffs", "force")) <= 20.0
 
 
-def _layered_position_cycle(**settings):
-    """MRS replay of a position-cycle demonstration on the layered object (balloon skin over a
-    hard-spring core, configs/samples/changing.toml): the log and its events."""
+def _layered_position_cycle(demo_sample: str | None = None, **settings):
+    """MRS replay of a position-cycle demonstration (recorded on the layered object, or on
+    ``demo_sample``) on the layered object (balloon skin over a hard-spring core,
+    configs/samples/changing.toml): the log and its events."""
     from hil.experiments import cycles
 
     rate = RATE_HZ
@@ -214,7 +215,8 @@ def _layered_position_cycle(**settings):
     sample = cycles.layered_samples()[cycles.LAYERED_SAMPLE]
     g = with_estimator(load_gains(), "contact", **settings)
     ctrl = Controller(g, rate, ControlMode.POSITION, position_cmd_rad=position_cycle_command(rate, 10.0, cycle))
-    demo = run_direct(ctrl, SimulatedGripper(pc, sample, 1 / rate, seed=1)).demonstration("position")
+    demo_on = sample if demo_sample is None else load_samples()[demo_sample]
+    demo = run_direct(ctrl, SimulatedGripper(pc, demo_on, 1 / rate, seed=1)).demonstration("position")
     log = run_direct(Controller(g, rate, ControlMode.MRS, demo_a=demo),
                      SimulatedGripper(pc, sample, 1 / rate, seed=3)).log
     ev = cycles.events(log, rate)
@@ -237,3 +239,17 @@ def test_change_detector_restarts_at_the_layered_objects_core():
         assert all(r is not None and lo <= r <= hi for r in into_core), into_core
     assert int(rc_on[0]["est_restart_count"][-1]) == 20
     assert int(rc_off[0]["est_restart_count"][-1]) == 10
+
+
+@pytest.mark.slow
+@pytest.mark.timeout(900)
+def test_change_detector_tests_a_run_against_the_fit_before_it():
+    """Replaying hard springs' demonstration on the layered object, the last grasp's step into
+    the core settles in 17.8 ms. Tested against the window's fit of each tick instead of the
+    fit before the run's first sample, the residual never stays out for 2 ms (the fit, with the
+    faded curvature prior of item 9, bends toward the core's samples as they come) and the step
+    takes 145 ms (measured)."""
+    _, ev, rc = _layered_position_cycle("hard_springs")
+    steps = [r for (_, _, kind), r in zip(ev, rc, strict=True) if kind == "step"]
+    assert len(steps) == 3
+    assert all(r is not None and r <= 0.04 for r in steps), steps

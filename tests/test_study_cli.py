@@ -25,7 +25,14 @@ from hypothesis import strategies as st
 
 from hil.control.config import EstimatorConfig, load_gains, with_estimator
 from hil.errors import UsageError
-from hil.experiments import error_budget, estimator_study, excitation_study, excitation_table, reconvergence
+from hil.experiments import (
+    error_budget,
+    estimator_study,
+    excitation_study,
+    excitation_table,
+    identifiability,
+    reconvergence,
+)
 from hil.experiments.study_cli import SEED_MAX, comma_choices, estimator_setting, seed_pairs
 from hil.sim.samples import load_samples
 
@@ -42,6 +49,7 @@ def _bench(path: Path):
 BENCH_WITH_OPTIONS = sorted(p for p in (ROOT / "bench").glob("*.py") if "add_argument" in p.read_text())
 STUDIES = {"reconvergence": reconvergence, "estimator_study": estimator_study, "error_budget": error_budget,
            "excitation_table": excitation_table, "excitation_study": excitation_study,
+           "identifiability": identifiability,
            **{f"bench/{p.name}": _bench(p) for p in BENCH_WITH_OPTIONS}}
 
 
@@ -195,6 +203,11 @@ def test_the_estimator_study_runs_the_settings_it_was_given(monkeypatch):
      "error: argument --json: directory /nonexistent/dir does not exist "
      "(see 'python -m hil.experiments.estimator_study --help')"),
     ("estimator_study", ["--gains", "/nonexistent/gains.toml"], "error: /nonexistent/gains.toml: no such config file"),
+    ("identifiability", ["--scale", "2"], "error: argument --scale: must be a finite number >= 0 and <= 1, got '2' "
+     "(see 'python -m hil.experiments.identifiability --help')"),
+    ("identifiability", ["--set", "quad_ridge_fade_s=-1"],
+     "error: argument --set: quad_ridge_fade_s = -1: Input should be greater than or equal to 0, got -1 "
+     "(see 'python -m hil.experiments.identifiability --help')"),
     ("excitation_table", ["--scales", "0.001,abc"],
      "error: argument --scales: each must be a finite number >= 0 and <= 1, got 'abc' "
      "(see 'python -m hil.experiments.excitation_table --help')"),

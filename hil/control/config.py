@@ -84,6 +84,9 @@ class EstimatorConfig(StrictModel):
     md_skip_s: float = Field(0.02, ge=0, le=10)   # a contact's first transient stays out of the band sums
     # prior on the window's curvature term: C = 0 unless the window spans more than this
     quad_ridge_rad: float = Field(0.03, gt=0, le=10)
+    # its weight fades as n / (n + samples since the window's restart), n this time in samples:
+    # a fixed pseudo-count of prior samples instead of one that grows with the window; 0: no fade
+    quad_ridge_fade_s: float = Field(0.01, ge=0, le=100)
     # prior on the window's D (the band's D, else 0): free where x' varies by more than this
     d_ridge_rad_s: float = Field(0.003, gt=0, le=1000)
     # weighted fit: a sample weighs noise^2 / (noise^2 + u^2), u = Fc (1 - tanh(|x'_f| / doubt)),
@@ -119,7 +122,8 @@ class EstimatorConfig(StrictModel):
             "step_rel", "step_min_s",
             "separate_md",
             "highpass_hz",
-            "md_memory_s", "md_carry_s", "md_min_s", "md_every", "md_skip_s", "quad_ridge_rad", "d_ridge_rad_s",
+            "md_memory_s", "md_carry_s", "md_min_s", "md_every", "md_skip_s", "quad_ridge_rad", "quad_ridge_fade_s",
+            "d_ridge_rad_s",
             "friction_doubt_rad_s", "force_noise_nm", "encoder_step_rad", "transient_term", "actuation_delay_periods")}
 
 

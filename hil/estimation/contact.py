@@ -96,6 +96,7 @@ CONTACT_FIELDS = [
     ("md_tick", "i8"),
     ("md_skip", "i8"),           # window samples after a restart before the band sums take any
     ("quad_ridge4", "f8"),       # quad_ridge_rad ** 4
+    ("quad_fade", "f8"),         # quad_ridge_fade_s in ticks n: prior weight n / (n + k), k since restart; 0: off
     ("d_ridge2", "f8"),          # d_ridge_rad_s ** 2
     ("onset_nm", "f8"),          # at a detected contact, keep the newest samples whose force exceeds this
     ("step_nm", "f8"),           # change detector: |one-step residual| above this ...
@@ -104,6 +105,7 @@ CONTACT_FIELDS = [
     ("step_min", "i8"),          # window samples before the detector watches
     ("step_run", "i8"),
     ("step_sign", "i8"),
+    ("st_m", "f8"), ("st_d", "f8"), ("st_k", "f8"), ("st_h", "f8"),  # the fit a run of residuals is tested against
     ("steps", "i8"),             # restarts by the change detector
     ("rfob_j", "f8"),            # the RFOB's inertia (kg m^2): its pseudo-differentiation term
     ("rfob_fc", "f8"),           # the RFOB's Coulomb friction (N m) and its smoothing (rad/s)
@@ -146,7 +148,7 @@ def init_contact(r, method: str, period_s: float, *, contact_on_nm: float, conta
                  rfob_inertia_kgm2: float = 0.0, rfob_coulomb_nm: float = 0.0,
                  rfob_smoothing_rad_s: float = 0.01, friction_doubt_rad_s: float = 0.0,
                  force_noise_nm: float = 0.001, encoder_step_rad: float = 0.0, transient_term: bool = False,
-                 actuation_delay_periods: int = 0) -> None:
+                 actuation_delay_periods: int = 0, quad_ridge_fade_s: float = 0.0) -> None:
     """Write the contact settings into the estimator record ``r`` (one row)."""
     r["method"] = METHODS[method]
     r["contact_on_nm"] = contact_on_nm
@@ -162,6 +164,7 @@ def init_contact(r, method: str, period_s: float, *, contact_on_nm: float, conta
     r["md_every"] = max(1, int(md_every))
     r["md_skip"] = int(round(md_skip_s / period_s))
     r["quad_ridge4"] = quad_ridge_rad ** 4
+    r["quad_fade"] = quad_ridge_fade_s / period_s
     r["d_ridge2"] = d_ridge_rad_s ** 2
     r["onset_nm"] = onset_nm
     r["step_nm"] = step_nm
@@ -458,6 +461,22 @@ def edge_timed_series(rec, readings, out):
 
 
 @njit(cache=True)
+def _step_reference(r):
+    r.st_m = r.m
+    r.st_d = r.d
+    r.st_k = r.k
+    r.st_h = r.h
+
+
+@njit(cache=True)
+def _step_sign(r, y, p0, p1, p2):
+    """+1 / -1 where the sample leaves the reference fit's prediction by more than the band, else 0."""
+    res = y - (r.st_m * p0 + r.st_d * p1 + r.st_k * p2 + r.st_h)
+    band = r.step_nm + r.step_rel * abs(y)
+    return 1 if res > band else (-1 if res < -band else 0)
+
+
+@njit(cache=True)
 def contact_step(r, ring, normal, rhs, work, p0, p1, p2, y, force_nm, position_rad, rfob_coulomb_nm):
     """The ``contact`` method, one filtered sample; returns the status (impedance's codes)."""
     r.restarted = 0
@@ -489,12 +508,16 @@ def contact_step(r, ring, normal, rhs, work, p0, p1, p2, y, force_nm, position_r
             discount_band(r)
     elif r.step_ticks > 0 and r.in_contact == 1 and r.have_estimate == 1 and r.count >= r.step_min:
         # the object changed inside the grasp (a layer's end): the newest samples keep leaving the
-        # last fit's prediction on one side; restart with them
-        res = y - (r.m * p0 + r.d * p1 + r.k * p2 + r.h)
-        band = r.step_nm + r.step_rel * abs(y)
-        sign = 1 if res > band else (-1 if res < -band else 0)
-        if sign == 0 or sign != r.step_sign:
+        # last fit's prediction on one side; restart with them. A run is tested against the fit
+        # as it was before the run's first sample: the window's own fit takes the new samples in
+        # and, with a free curvature, bends toward them within the run (item 9, docs/control.md)
+        if r.step_run == 0:
+            _step_reference(r)
+        sign = _step_sign(r, y, p0, p1, p2)
+        if r.step_run > 0 and sign != r.step_sign:  # the run ends: test this sample as a new one
             r.step_run = 0
+            _step_reference(r)
+            sign = _step_sign(r, y, p0, p1, p2)
         r.step_sign = sign
         if sign != 0:
             r.step_run += 1
@@ -564,7 +587,10 @@ def _solve_tangent(r, normal, rhs, work, m, d0, x0, d_weight2):
     a[1, 1] = u2
     a[1, 2] = u3
     a[1, 3] = u1
-    a[2, 2] = u4 + s0 * r.quad_ridge4
+    q4 = r.quad_ridge4
+    if r.quad_fade > 0.0:
+        q4 *= r.quad_fade / (r.quad_fade + r.tr_next)
+    a[2, 2] = u4 + s0 * q4
     a[2, 3] = u2
     a[3, 3] = s0
     b[0] = rhs[1] - m * normal[0, 1] + lam_d * d0

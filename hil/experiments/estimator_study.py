@@ -57,10 +57,16 @@ def _scaled(g: GainsConfig, scale: float, method: str | None = None) -> GainsCon
     return with_estimator(g, method, **ESTIMATOR_SETTINGS)
 
 
-def errors(sample: Sample, experiment: str, scale: float, quantized: bool, rate_hz: float = 10_000.0,
-           method: str | None = None) -> tuple:
-    """(K error, D error) 0.2 s into an MRS replay; ``method`` the estimator (default: configs/gains.toml's)."""
-    g = _scaled(load_gains(GAINS_PATH), scale, method)
+def study_samples(rows: int = 3, sample_seed: int = 7) -> list[tuple[str, Sample]]:
+    """The study's samples: (experiment, sample), the first six per experiment of ``draw_rows``."""
+    drawn = [s for r in draw_rows(rows, sample_seed) for s in r.values()]
+    return [(e, s) for e in ("position", "force") for s in [s for s in drawn if getattr(s, f"{e}_number")][:6]]
+
+
+def mrs_replay(g: GainsConfig, sample: Sample, experiment: str, rate_hz: float = 10_000.0
+               ) -> tuple[Controller, SimulatedGripper]:
+    """The study's case: a controller replaying by MRS a demonstration recorded on Table 2's
+    sponges (seed 1), and the gripper holding ``sample`` (seed 3) it replays on."""
     plant = load_plant_config()
     demo_sample = load_samples()["sponges"]
     if experiment == "position":
@@ -70,10 +76,15 @@ def errors(sample: Sample, experiment: str, scale: float, quantized: bool, rate_
         cmd = paper_force_command(rate_hz, 10.0)
         ctrl = Controller(g, rate_hz, ControlMode.FORCE, force_cmd_nm=cmd)
     demo = run_direct(ctrl, SimulatedGripper(plant, demo_sample, 1 / rate_hz, seed=1)).demonstration(experiment)
-    replay = Controller(g, rate_hz, ControlMode.MRS, demo_a=demo)
+    return Controller(g, rate_hz, ControlMode.MRS, demo_a=demo), SimulatedGripper(plant, sample, 1 / rate_hz, seed=3)
+
+
+def errors(sample: Sample, experiment: str, scale: float, quantized: bool, rate_hz: float = 10_000.0,
+           method: str | None = None) -> tuple:
+    """(K error, D error) 0.2 s into an MRS replay; ``method`` the estimator (default: configs/gains.toml's)."""
+    replay, grip = mrs_replay(_scaled(load_gains(GAINS_PATH), scale, method), sample, experiment, rate_hz)
     n = int(round(1.0 * rate_hz))
     k_est, k_true, d_est = np.zeros(n), np.zeros(n), np.zeros(n)
-    grip = SimulatedGripper(plant, sample, 1 / rate_hz, seed=3)
     _loop(n, grip.rec, quantized, k_est, k_true, d_est, *replay.args)
     i = int(round(CHECK_S * rate_hz))
     d = sample.damping_nms_per_rad
@@ -81,19 +92,17 @@ def errors(sample: Sample, experiment: str, scale: float, quantized: bool, rate_
 
 
 def study(rows: int = 3, sample_seed: int = 7, method: str | None = None) -> list[dict]:
-    drawn = [s for r in draw_rows(rows, sample_seed) for s in r.values()]
     out = []
-    for e in ("position", "force"):
-        for s in [s for s in drawn if getattr(s, f"{e}_number")][:6]:
-            rec = {"experiment": e, "k": s.stiffness_at_ref_nm_per_rad, "b": s.hardening_per_rad,
-                   "d": s.damping_nms_per_rad, "cases": []}
-            for scale, q in CASES:
-                ke, de = errors(s, e, scale, q, method=method)
-                rec["cases"].append({"scale": scale, "quantized": q, "k_error": ke, "d_error": de})
-            ke, _ = errors(s.model_copy(update={"damping_nms_per_rad": 0.0}), e, 0.001, True, method=method)
-            rec["k_error_no_damping"] = ke
-            out.append(rec)
-            print(markdown_row(rec), flush=True)
+    for e, s in study_samples(rows, sample_seed):
+        rec = {"experiment": e, "k": s.stiffness_at_ref_nm_per_rad, "b": s.hardening_per_rad,
+               "d": s.damping_nms_per_rad, "cases": []}
+        for scale, q in CASES:
+            ke, de = errors(s, e, scale, q, method=method)
+            rec["cases"].append({"scale": scale, "quantized": q, "k_error": ke, "d_error": de})
+        ke, _ = errors(s.model_copy(update={"damping_nms_per_rad": 0.0}), e, 0.001, True, method=method)
+        rec["k_error_no_damping"] = ke
+        out.append(rec)
+        print(markdown_row(rec), flush=True)
     return out
 
 

@@ -1,5 +1,5 @@
 """Command-line pieces shared by the studies run as ``python -m hil.experiments.NAME``
-(reconvergence, estimator_study, error_budget, excitation_table, excitation_study).
+(reconvergence, estimator_study, error_budget, identifiability, excitation_table, excitation_study).
 
 As in the ``hil`` tool (hil.argtypes): every value is checked when the arguments are parsed,
 before minutes of simulation, and a bad one is one line, ``error: argument --X: ...``, exit 2.
