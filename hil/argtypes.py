@@ -66,6 +66,23 @@ def finite_float(lo: float | None = None, hi: float | None = None, *, lo_open: b
     return parse
 
 
+def float_list(lo: float, hi: float) -> Callable[[str], list[float]]:
+    """A comma-separated, non-empty list of finite numbers within [lo, hi]."""
+    one = finite_float(lo, hi)
+
+    def parse(text: str) -> list[float]:
+        items = [s.strip() for s in text.split(",")]
+        if not text.strip() or any(not s for s in items):
+            raise argparse.ArgumentTypeError(f"expected comma-separated numbers, got {text!r}")
+        try:
+            return [one(s) for s in items]
+        except argparse.ArgumentTypeError as exc:
+            raise argparse.ArgumentTypeError(f"each {exc}") from None
+
+    parse.__name__ = "float_list"
+    return parse
+
+
 def int_range(lo: int | None = None, hi: int | None = None, *, base: int = 10
               ) -> Callable[[str], int]:
     """An integer within [lo, hi]; ``base=0`` also takes 0x.. and 0o.. literals."""

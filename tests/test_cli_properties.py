@@ -40,6 +40,7 @@ def _prefixes(out: Path, demo: Path) -> dict[tuple[str, ...], list[str]]:
         ("replay",): ["replay", str(demo), "-o", str(out)],
         ("report",): ["report", str(demo)],
         ("zero",): ["zero"],
+        ("identify-friction",): ["identify-friction"],
         ("demo",): ["demo"],
         ("reproduce",): ["reproduce", "--out", str(out.parent / "repro")],
         ("sim-amp",): ["sim-amp", "--serve", "slcan"],

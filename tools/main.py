@@ -30,6 +30,7 @@ SUBCOMMANDS: dict[str, str] = {
     "replay": "tools.replay",
     "report": "tools.report",
     "zero": "tools.zero",
+    "identify-friction": "tools.identify_friction",
     "info": "tools.info",
     "params": "tools.params",
     "fault-reset": "tools.fault_reset",

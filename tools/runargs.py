@@ -40,3 +40,15 @@ def add_clear_faults_arg(p: argparse.ArgumentParser) -> None:
     p.add_argument("--clear-faults", action="store_true",
                    help="links: clear the amplifier's latched fault before the run, as 'hil "
                         "fault-reset' does (refused while its cause persists)")
+
+
+def routine_bench(args: argparse.Namespace):
+    """(bench spec, loop rate) of a tool that runs a bench routine alone (``hil zero``,
+    ``hil identify-friction``): the job file, the bench options and --clear-faults."""
+    from hil.jobs.options import bench_spec, job_file, rate_duration
+
+    jf = job_file(args)
+    spec = bench_spec(args, jf)
+    spec.clear_faults = args.clear_faults
+    rate, _ = rate_duration(args, jf)
+    return spec, rate, jf

@@ -38,12 +38,10 @@ def add_subparser(subparsers) -> None:
 
 def run(args: argparse.Namespace) -> int:
     from hil.jobs.jobs import zero
-    from hil.jobs.options import bench_spec, job_file, rate_duration, zero_settings
+    from hil.jobs.options import zero_settings
+    from tools.runargs import routine_bench
 
-    jf = job_file(args)
-    spec = bench_spec(args, jf)
-    spec.clear_faults = args.clear_faults
-    rate, _ = rate_duration(args, jf)
+    spec, rate, jf = routine_bench(args)
     if args.save is not None and args.save.exists() and not args.force:
         from hil.errors import RecordingError
 

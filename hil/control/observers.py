@@ -18,6 +18,8 @@ import math
 import numpy as np
 from numba import njit
 
+from hil.estimation.friction import coulomb_nm
+
 OBSERVER_DTYPE = np.dtype(
     [
         ("inertia_kgm2", "f8"),
@@ -57,7 +59,7 @@ def observer_step(o, tau_applied_nm, velocity_rad_s):
     """Advance one period with the torque applied over it; returns the estimate (Nm)."""
     r = o[0]
     jgv = r.inertia_kgm2 * r.cutoff_rad_s * velocity_rad_s
-    r.coulomb_out_nm = r.coulomb_nm * math.tanh(velocity_rad_s / r.smoothing_rad_s)
+    r.coulomb_out_nm = coulomb_nm(velocity_rad_s, r.coulomb_nm, r.smoothing_rad_s)
     friction = r.coulomb_out_nm + r.viscous_nms_per_rad * velocity_rad_s
     r.state = r.a * r.state + (1.0 - r.a) * (tau_applied_nm + jgv - friction)
     r.out_nm = r.state - jgv

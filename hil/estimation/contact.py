@@ -59,6 +59,7 @@ import math
 
 from numba import njit
 
+from hil.estimation.friction import coulomb_nm
 from hil.estimation.window import (
     STATUS_ILL_CONDITIONED,
     STATUS_NONFINITE_RESULT,
@@ -495,7 +496,7 @@ def contact_step(r, ring, normal, rhs, work, p0, p1, p2, y, force_nm, position_r
         a = r.a
         r.cq1 = a * r.cq1 + (1.0 - a) * rfob_coulomb_nm
         r.cq2 = a * r.cq2 + (1.0 - a) * r.cq1
-        y = y + r.cq2 - r.rfob_fc * math.tanh(p1 / r.rfob_w)
+        y = y + r.cq2 - coulomb_nm(p1, r.rfob_fc, r.rfob_w)
     if r.enc_step > 0.0:
         # the regressors from the edge-timed position: the encoder's steps in x'_f and x_f dilute
         # D toward zero and bias K (errors in the variables). The corrections above stay on the

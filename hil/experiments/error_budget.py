@@ -33,7 +33,7 @@ import sys
 import numpy as np
 from numba import njit
 
-from hil.argtypes import OneLineParser, int_range
+from hil.argtypes import OneLineParser, float_list, int_range
 from hil.control.config import load_gains, with_estimator
 from hil.errors import UsageError
 from hil.estimation.contact import edge_timed_series
@@ -41,7 +41,7 @@ from hil.estimation.impedance import EstimatorBuffers
 from hil.estimation.window import cascade_step
 from hil.experiments import cycles
 from hil.experiments.reconvergence import cycle_replay_log
-from hil.experiments.study_cli import float_list, run_study
+from hil.experiments.study_cli import run_study
 from hil.sim.samples import load_samples
 
 RATE_HZ = 10_000.0

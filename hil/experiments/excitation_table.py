@@ -22,13 +22,13 @@ from pathlib import Path
 import numpy as np
 import tomli_w
 
-from hil.argtypes import OneLineParser, finite_float, int_range, output_dir
+from hil.argtypes import OneLineParser, finite_float, float_list, int_range, output_dir
 from hil.control.config import load_gains
 from hil.errors import UsageError
 from hil.experiments.randomized import draw_rows, run_randomized
 from hil.experiments.reproduce import ReproduceConfig, run
 from hil.experiments.results import Results
-from hil.experiments.study_cli import SEED_MAX, float_list, run_study
+from hil.experiments.study_cli import SEED_MAX, run_study
 
 SCALES = (0.0, 0.001, 0.003, 0.01, 0.03)
 

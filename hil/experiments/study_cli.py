@@ -15,7 +15,6 @@ import sys
 import tomllib
 from collections.abc import Callable, Iterable
 
-from hil.argtypes import finite_float
 from hil.control.config import EstimatorConfig, load_gains, with_estimator
 from hil.errors import HilError, exit_status
 
@@ -65,23 +64,6 @@ def comma_choices(allowed: Iterable[str], what: str, *, allow_empty: bool = Fals
         return list(dict.fromkeys(items))
 
     parse.__name__ = "comma_choices"
-    return parse
-
-
-def float_list(lo: float, hi: float) -> Callable[[str], list[float]]:
-    """A comma-separated, non-empty list of finite numbers within [lo, hi]."""
-    one = finite_float(lo, hi)
-
-    def parse(text: str) -> list[float]:
-        items = [s.strip() for s in text.split(",")]
-        if not text.strip() or any(not s for s in items):
-            raise argparse.ArgumentTypeError(f"expected comma-separated numbers, got {text!r}")
-        try:
-            return [one(s) for s in items]
-        except argparse.ArgumentTypeError as exc:
-            raise argparse.ArgumentTypeError(f"each {exc}") from None
-
-    parse.__name__ = "float_list"
     return parse
 
 

@@ -277,9 +277,19 @@ def _zero(bench, spec: BenchSpec, settings: ZeroSettings | None, gains) -> ZeroR
 
 def zero(spec: BenchSpec, settings: ZeroSettings, *, rate_hz: float = 2000.0) -> ZeroResult:
     """Run the contact-zeroing routine alone (prints nothing; the tool reports)."""
+    return _routine_alone(spec, rate_hz, "zero", settings)
+
+
+def identify_friction(spec: BenchSpec, settings, *, rate_hz: float = 2000.0):
+    """Run the free-space friction sweep (hil.jobs.friction) alone; returns its
+    :class:`~hil.jobs.friction.FrictionResult` (prints nothing; the tool reports)."""
+    return _routine_alone(spec, rate_hz, "identify_friction", settings)
+
+
+def _routine_alone(spec: BenchSpec, rate_hz: float, method: str, settings):
     bench, _ = _open_bench(spec, rate_hz)
     try:
-        return bench.zero(settings, _gains(spec), load_safety_config(spec.safety_path))
+        return getattr(bench, method)(settings, _gains(spec), load_safety_config(spec.safety_path))
     finally:
         close = getattr(bench, "close", None)
         if close:

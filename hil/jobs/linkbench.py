@@ -211,48 +211,72 @@ class LinkBench:
     def zero(self, settings: ZeroSettings, gains, safety=None) -> ZeroResult:
         """Close slowly until contact, paced by the runtime's scheduler under the same
         real-time set-up as a run; the torque is off afterwards, however it ends."""
-        drv = self.driver
         self.connect()
+        search = ContactSearch(settings, gains, self.rate_hz, self.driver.telemetry.position_rad,
+                               safety)
+        res = self._run_routine(search, "zero")
+        if search.result is None:
+            if search.trip:
+                raise search.failure()
+            if res.stop_reason == STOP_OVERRUN:
+                raise self._overrun_error(res, "zeroing")
+            raise search.failure()
+        self.offset_rad = search.result.offset_rad
+        return search.result
+
+    def identify_friction(self, settings, gains, safety=None):
+        """The free-space friction sweep (hil.jobs.friction), paced like :meth:`zero`; returns
+        its :class:`~hil.jobs.friction.FrictionResult`, or raises why it has none."""
+        from hil.jobs.friction import FrictionSweep
+
+        self.connect()
+        sweep = FrictionSweep(settings, gains, self.rate_hz, self.driver.telemetry.position_rad, safety)
+        res = self._run_routine(sweep, "friction")
+        if not sweep.trip and not sweep.finished:
+            if res.stop_reason == STOP_OVERRUN:
+                raise self._overrun_error(res, "the friction sweep")
+            raise SafetyTripError(f"the friction sweep stopped after {sweep.duration_text()}: "
+                                  f"{res.stop_reason}", reason=str(res.stop_reason))
+        return sweep.outcome()
+
+    def _run_routine(self, routine, stage: str):
+        """Run a bench routine (:class:`ContactSearch`, the friction sweep) tick by tick until
+        it is finished or trips; the torque is off afterwards, however it ends. Returns the
+        scheduler's result."""
+        drv = self.driver
         sched_cfg = self.sched_cfg
         # the compiled controller loads before the amplifier is enabled (its watchdog runs)
-        search = ContactSearch(settings, gains, self.rate_hz, drv.telemetry.position_rad,
-                               safety)
-        search.warm_up()
-        sched = Scheduler(self.rate_hz, sched_cfg.scheduler, stages=("zero",))
+        routine.warm_up()
+        sched = Scheduler(self.rate_hz, sched_cfg.scheduler, stages=(stage,))
         tel = drv.telemetry
 
         def tick(i: int) -> bool:
-            tau = search.step(tel.position_rad, tel.seq_echo, tel.fresh, tel.enabled)
-            if search.result is not None or search.trip:
-                drv.send_command(0.0)   # contact, or a trip: torque off now, DISABLE below
+            tau = routine.step(tel.position_rad, tel.seq_echo, tel.fresh, tel.enabled)
+            if routine.finished or routine.trip:
+                drv.send_command(0.0)   # done, or a trip: torque off now, DISABLE below
                 return False
             drv.exchange(tau)
             sched.lap(0)
             return True
 
         try:
-            with RealtimeSession(sched_cfg.realtime, duration_s=search.n_ticks / self.rate_hz):
+            with RealtimeSession(sched_cfg.realtime, duration_s=routine.n_ticks / self.rate_hz):
                 drv.enable()
-                search.x0_rad = tel.position_rad   # where the finger is now
-                search.supervisor.reset()          # the warm-up step is not history
-                res = sched.run(tick, search.n_ticks)
+                routine.x0_rad = tel.position_rad   # where the finger is now
+                routine.supervisor.reset()          # the warm-up step is not history
+                return sched.run(tick, routine.n_ticks)
         finally:
             try:
                 drv.send_command(0.0)
             finally:
                 drv.disable()
-        if search.result is None:
-            if search.trip:
-                raise search.failure()
-            if res.stop_reason == STOP_OVERRUN:
-                st = res.stats
-                raise SafetyTripError(
-                    f"zeroing stopped: {st.max_consecutive_overruns} consecutive late ticks at "
-                    f"{self.rate_hz:g} Hz (limit max_consecutive_late_s in the scheduler "
-                    "config); the host cannot keep the loop rate", reason="overrun")
-            raise search.failure()
-        self.offset_rad = search.result.offset_rad
-        return search.result
+
+    def _overrun_error(self, res, what: str) -> SafetyTripError:
+        st = res.stats
+        return SafetyTripError(
+            f"{what} stopped: {st.max_consecutive_overruns} consecutive late ticks at "
+            f"{self.rate_hz:g} Hz (limit max_consecutive_late_s in the scheduler "
+            "config); the host cannot keep the loop rate", reason="overrun")
 
     def run(self, ctrl, writer, *, safety, quantity: str = "position"):
         """One BenchRun; the recorder process closes ``writer`` with the run's summary.

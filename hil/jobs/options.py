@@ -59,8 +59,9 @@ class JobFile(StrictModel):
 
 
 def add_bench_args(p: argparse.ArgumentParser, *, rate: bool = True,
-                   duration: bool = True, zero_flag: bool = True) -> None:
-    """Options naming the bench, the object and the zeroing routine."""
+                   duration: bool = True, zero_flag: bool = True, zero_options: bool = True) -> None:
+    """Options naming the bench, the object and the zeroing routine (``zero_options=False``:
+    a tool that does not zero, such as ``hil identify-friction``)."""
     g = p.add_argument_group("bench")
     g.add_argument("--config", type=Path, metavar="FILE",
                    help="job config (TOML: [job] link, rate_hz, duration_s, sample; [zero])")
@@ -106,6 +107,8 @@ def add_bench_args(p: argparse.ArgumentParser, *, rate: bool = True,
     if duration:
         g.add_argument("--duration-s", type=finite_float(0, 3600, lo_open=True),
                        help="length of the command (default 10)")
+    if not zero_options:
+        return
     z = p.add_argument_group("contact zeroing")
     if zero_flag:
         z.add_argument("--zero", action="store_true", default=None,

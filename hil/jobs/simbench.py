@@ -78,7 +78,58 @@ def zero_supervisor(safety: SafetyConfig | None, settings: ZeroSettings,
     return Supervisor(cfg.model_copy(update={"limits": lim}), rate_hz)
 
 
-class ContactSearch:
+class BenchRoutine:
+    """A routine a bench runs one tick at a time under a supervisor (the zeroing, the friction
+    sweep): a POSITION controller over a command from where the finger starts (``x0_rad``;
+    the link bench sets it again when it enables the drive). :meth:`_tick` steps it and the
+    supervisor; a trip ends it torque-free (``trip`` holds the code). Subclasses say when
+    they are ``finished``."""
+
+    def __init__(self, gains: GainsConfig, rate_hz: float, x0_rad: float, command_rad: np.ndarray,
+                 supervisor: Supervisor):
+        self.rate_hz = float(rate_hz)
+        self.x0_rad = float(x0_rad)
+        self.ctrl = Controller(gains, self.rate_hz, ControlMode.POSITION, position_cmd_rad=command_rad)
+        self.n_ticks = self.ctrl.n_ticks
+        self.supervisor = supervisor
+        self.supervisor.arm(self.ctrl)
+        self.trip = 0
+        self._k = 0
+        self._out = self.ctrl.out[0]
+
+    finished = False
+
+    def _tick(self, x_raw_rad: float, seq_echo: int | None, fresh: bool, enabled: bool) -> float | None:
+        """This tick's torque, or None once finished or tripped (then: torque 0). ``seq_echo``,
+        ``fresh`` and ``enabled`` come from the telemetry of a link (the simulated bench: the
+        tick count, True, True)."""
+        if self.finished or self.trip:
+            return None
+        x = x_raw_rad - self.x0_rad
+        tau = self.ctrl.step(x)
+        k = self._k
+        self._k += 1
+        code = self.supervisor.check(k / self.rate_hz, x, k if seq_echo is None else seq_echo,
+                                     fresh, enabled, self.ctrl.out, tau)
+        if code:
+            self.trip = code
+            return None
+        return tau
+
+    def warm_up(self) -> None:
+        """Step a copy once: the compiled tick loads (100s of ms the first time) before a
+        real-time loop depends on it."""
+        twin = copy.deepcopy(self.ctrl)
+        tau = twin.step(0.0)
+        self.supervisor.check(0.0, 0.0, -2, True, True, twin.out, tau)
+        self.supervisor.reset()
+
+    @property
+    def exhausted(self) -> bool:
+        return self._k >= self.n_ticks
+
+
+class ContactSearch(BenchRoutine):
     """The zeroing routine, one tick at a time, for any bench.
 
     A position ramp from the start position ``x0_rad``, closing at ``speed_rad_s``, is
@@ -93,41 +144,24 @@ class ContactSearch:
     def __init__(self, settings: ZeroSettings, gains: GainsConfig, rate_hz: float,
                  x0_rad: float, safety: SafetyConfig | None = None):
         self.settings = settings.check()
-        self.rate_hz = float(rate_hz)
-        self.x0_rad = float(x0_rad)
         n = int(np.ceil(settings.max_travel_rad / settings.speed_rad_s * rate_hz))
         # a short hold first lets the observers settle before the ramp moves
         self.settle = int(round(settings.settle_s * rate_hz))
         ramp = np.concatenate([np.zeros(self.settle),
                                settings.speed_rad_s * np.arange(n) / rate_hz])
-        self.ctrl = Controller(gains, rate_hz, ControlMode.POSITION, position_cmd_rad=ramp)
-        self.n_ticks = self.ctrl.n_ticks
+        super().__init__(gains, rate_hz, x0_rad, ramp, zero_supervisor(safety, settings, rate_hz))
         self.need = max(1, int(round(settings.debounce_s * rate_hz)))
-        self.supervisor = zero_supervisor(safety, settings, rate_hz)
-        self.supervisor.arm(self.ctrl)
         self.result: ZeroResult | None = None
-        self.trip = 0
         self._above = 0
-        self._k = 0
-        self._out = self.ctrl.out[0]
 
     def step(self, x_raw_rad: float, seq_echo: int | None = None, fresh: bool = True,
              enabled: bool = True) -> float:
         """This tick's joint torque; 0 once contact is found or the supervisor tripped
-        (``trip`` then holds the code: stop the motor, then raise :meth:`failure`).
-        ``seq_echo``, ``fresh`` and ``enabled`` come from the telemetry of a link (the
-        simulated bench: the tick count, True, True)."""
-        if self.result is not None or self.trip:
+        (``trip`` then holds the code: stop the motor, then raise :meth:`failure`)."""
+        tau = self._tick(x_raw_rad, seq_echo, fresh, enabled)
+        if tau is None:
             return 0.0
-        x = x_raw_rad - self.x0_rad
-        tau = self.ctrl.step(x)
-        k = self._k
-        self._k += 1
-        code = self.supervisor.check(k / self.rate_hz, x, k if seq_echo is None else seq_echo,
-                                     fresh, enabled, self.ctrl.out, tau)
-        if code:
-            self.trip = code
-            return 0.0
+        k = self._k - 1
         out = self._out
         if k >= self.settle and out["f_rfob_nm"] > self.settings.force_threshold_nm:
             self._above += 1
@@ -141,17 +175,10 @@ class ContactSearch:
             self._above = 0
         return tau
 
-    def warm_up(self) -> None:
-        """Step a copy once: the compiled tick loads (100s of ms the first time) before a
-        real-time loop depends on it."""
-        twin = copy.deepcopy(self.ctrl)
-        tau = twin.step(0.0)
-        self.supervisor.check(0.0, 0.0, -2, True, True, twin.out, tau)
-        self.supervisor.reset()
-
     @property
-    def exhausted(self) -> bool:
-        return self._k >= self.n_ticks
+    def finished(self) -> bool:
+        """Contact found: the routine has its result."""
+        return self.result is not None
 
     def failure(self) -> SafetyTripError:
         s = self.settings
@@ -183,17 +210,33 @@ class SimDirectBench:
              safety: SafetyConfig | None = None) -> ZeroResult:
         """Contact search under the supervisor (``safety``: the run's limits); a trip
         ends it torque-free and raises :class:`SafetyTripError`."""
+        search = ContactSearch(settings, gains, self.rate_hz, self.gripper.measured_position_rad, safety)
+        self._run_routine(search)
+        if search.result is None:
+            raise search.failure()
+        self.offset_rad = search.result.offset_rad
+        return search.result
+
+    def identify_friction(self, settings, gains: GainsConfig, safety: SafetyConfig | None = None):
+        """The free-space friction sweep (hil.jobs.friction) under the supervisor; returns
+        its :class:`~hil.jobs.friction.FrictionResult`, or raises why it has none."""
+        from hil.jobs.friction import FrictionSweep
+
+        sweep = FrictionSweep(settings, gains, self.rate_hz, self.gripper.measured_position_rad, safety)
+        self._run_routine(sweep)
+        return sweep.outcome()
+
+    def _run_routine(self, routine) -> None:
+        """Step a bench routine (:class:`ContactSearch`, the friction sweep) until it is finished,
+        exhausted or tripped; a trip leaves the plant torque-free from that tick on."""
         g = self.gripper
-        search = ContactSearch(settings, gains, self.rate_hz, g.measured_position_rad, safety)
-        while not search.exhausted:
-            tau = search.step(g.measured_position_rad)
-            if search.trip:
-                break   # torque-free from here: the plant is not driven any more
+        while not routine.exhausted:
+            tau = routine.step(g.measured_position_rad)
+            if routine.trip:
+                break
             g.step_joint(tau)
-            if search.result is not None:
-                self.offset_rad = search.result.offset_rad
-                return search.result
-        raise search.failure()
+            if routine.finished:
+                break
 
     def run(self, ctrl: Controller, writer, *, supervisor: Supervisor, block_s: float = 0.05,
             pace: bool = False, quantity: str = "position") -> tuple[str, np.ndarray, str]:
