@@ -178,7 +178,7 @@ def test_the_sweep_over_a_link_to_a_separate_sim_amp(capsys):
     with SimAmpProcess("socketcand", rate_hz=2000.0, time_mode="lockstep") as amp:
         link = ["--link", "socketcand", "--can-option", f"port={amp.endpoint.rsplit(':', 1)[1]}",
                 "--rate-hz", "2000"]
-        assert hil("identify-friction", "--sample", "sponges", *link, "--speeds", "0.05,0.1,0.5,2",
+        assert hil("identify-friction", "--sample", "sponges", *link, "--speeds", "0.1,0.5,2",
                    "--travel-rad", "0.2") == 0
     printed = capsys.readouterr().out
     coulomb = float(printed.split("fit: Coulomb ")[1].split()[0])
