@@ -16,7 +16,10 @@ f - M x'' - D x' = K u + C u^2 + H_c with u = x - x_now (x_now the newest filter
 and reports K = dK/du at u = 0 and H = H_c - K x_now, the paper's linear model eq. (7) as the
 tangent at the finger's position. The centred sums come from raw moment sums (x^0..x^4) kept
 beside the window's; a prior C = 0 with the weight of a ``quad_ridge_rad`` spread keeps C
-from fitting noise when the window barely moves.
+from fitting noise when the window barely moves. The prior weighs as ``quad_ridge_fade_s`` of
+samples once the window is longer (s0 q^4 n / (n + k), k samples since the restart): weighing
+as the whole window, it kept C near 0 however long a closing went on, and what it took from
+the curvature D absorbed (docs/control.md, item 9).
 
 Friction and the encoder (docs/control.md, items 6 and 7). The RFOB's Coulomb term is put back
 and re-evaluated on the filtered velocity x'_f, and samples where the sign of x'_f is in doubt
