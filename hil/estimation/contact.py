@@ -565,6 +565,16 @@ def contact_step(r, ring, normal, rhs, work, p0, p1, p2, y, force_nm, position_r
 
 
 @njit(cache=True)
+def curvature_prior4(r):
+    """quad_ridge_rad^4 as this sample's solve weighs it (times s0): faded to the weight of
+    ``quad_fade`` samples, k = ``tr_next`` since the restart (item 9)."""
+    q4 = r.quad_ridge4
+    if r.quad_fade > 0.0:
+        q4 *= r.quad_fade / (r.quad_fade + r.tr_next)
+    return q4
+
+
+@njit(cache=True)
 def _solve_tangent(r, normal, rhs, work, m, d0, x0, d_weight2):
     """D, K (tangent at x0), C, H of the window with M given: the centred quadratic fit with
     priors D = d0 and C = 0 (ridge). Scratch: rows 5-9 of ``work``."""
@@ -591,10 +601,7 @@ def _solve_tangent(r, normal, rhs, work, m, d0, x0, d_weight2):
     a[1, 1] = u2
     a[1, 2] = u3
     a[1, 3] = u1
-    q4 = r.quad_ridge4
-    if r.quad_fade > 0.0:
-        q4 *= r.quad_fade / (r.quad_fade + r.tr_next)
-    a[2, 2] = u4 + s0 * q4
+    a[2, 2] = u4 + s0 * curvature_prior4(r)
     a[2, 3] = u2
     a[3, 3] = s0
     b[0] = rhs[1] - m * normal[0, 1] + lam_d * d0

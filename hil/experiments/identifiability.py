@@ -36,6 +36,7 @@ from numba import njit
 from hil.argtypes import OneLineParser, finite_float, int_range, output_file
 from hil.control.config import load_gains, with_estimator
 from hil.control.method import controller_tick
+from hil.estimation.contact import curvature_prior4
 from hil.experiments.error_budget import _cascade, lowpass
 from hil.experiments.estimator_study import CHECK_S, mrs_replay, study_samples
 from hil.experiments.study_cli import SEED_MAX, estimator_setting, run_study
@@ -47,13 +48,14 @@ SOURCES = ("estimator", "true force", "true position", "true both")
 
 
 @njit(cache=True)
-def _run_to(n, plant, x_true, f_true, c, table, vel, acc, err, fb_x, fb_f, dob, rfob, exc, exc_ring, omega,
-            est, est_ring, est_normal, est_rhs, est_work, al, out):
+def _run_to(n, plant, x_true, f_true, k_true, c, table, vel, acc, err, fb_x, fb_f, dob, rfob, exc, exc_ring,
+            omega, est, est_ring, est_normal, est_rhs, est_work, al, out):
     """n ticks of the study's loop (controller on the encoder reading, then the plant), logging
-    the plant's true angle and contact force as the controller sees each tick."""
+    the plant's true angle, contact force and tangent stiffness as the controller sees each tick."""
     for k in range(n):
         x_true[k] = plant[0].position_rad
         f_true[k] = plant[0].contact_force_nm
+        k_true[k] = plant[0].tangent_nm_per_rad
         tau = controller_tick(c, table, vel, acc, err, fb_x, fb_f, dob, rfob, exc, exc_ring, omega,
                               est, est_ring, est_normal, est_rhs, est_work, al, out, plant_measured_position(plant))
         plant_step(plant, tau)
@@ -84,8 +86,8 @@ def decompose(sample: Sample, experiment: str, scale: float = 0.001, settings: d
     g = g.model_copy(update={"excitation": g.excitation.model_copy(update={"scale": scale})})
     replay, grip = mrs_replay(g, sample, experiment, RATE_HZ)
     n = int(round(CHECK_S * RATE_HZ)) + 1
-    x_true, f_true = np.zeros(n), np.zeros(n)
-    _run_to(n, grip.rec, x_true, f_true, *replay.args)
+    x_true, f_true, tangent = np.zeros(n), np.zeros(n), np.zeros(n)
+    _run_to(n, grip.rec, x_true, f_true, tangent, *replay.args)
     r = replay.estimator.rec[0]
     ring = replay.estimator.ring
     count, n_window = int(r["count"]), int(r["n_window"])
@@ -99,7 +101,7 @@ def decompose(sample: Sample, experiment: str, scale: float = 0.001, settings: d
     true_y = lowpass(lowpass(f_true, a), a)
     k_idx = int(r["tr_next"]) - count + np.arange(count)
     tr_col = np.where(k_idx < int(r["tr_len"]), a ** np.maximum(k_idx, 0), 0.0) if r["tr_active"] == 1 else None
-    k_true = float(grip.rec[0]["tangent_nm_per_rad"])
+    k_true = float(tangent[-1])   # at the estimate's tick, as estimator_study reads it
     d_true = sample.damping_nms_per_rad
     out = {"experiment": experiment, "k": sample.stiffness_at_ref_nm_per_rad, "b": sample.hardening_per_rad,
            "d": d_true, "window_s": count / RATE_HZ, "span_rad": float(np.ptp(x_true[ticks])),
@@ -107,9 +109,7 @@ def decompose(sample: Sample, experiment: str, scale: float = 0.001, settings: d
     signals = {"estimator": (est_v, est_x, est_y), "true force": (est_v, est_x, true_y[ticks]),
                "true position": (true_v[ticks], true_x[ticks], est_y),
                "true both": (true_v[ticks], true_x[ticks], true_y[ticks])}
-    quad4 = float(r["quad_ridge4"])
-    if r["quad_fade"] > 0:   # the prior's weight as the estimator had it in this tick's solve
-        quad4 *= float(r["quad_fade"]) / (float(r["quad_fade"]) + int(r["tr_next"]))
+    quad4 = float(curvature_prior4(r))   # the prior's weight as the estimator had it in this tick's solve
     for name in SOURCES:
         v, x, y = signals[name]
         for prior, q4 in (("prior", quad4), ("no prior", 0.0)):

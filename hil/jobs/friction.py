@@ -24,7 +24,7 @@ from hil.control.commands import MIN_CYCLE_RATE_HZ
 from hil.control.config import GainsConfig
 from hil.errors import ConfigError, SafetyTripError, UsageError
 from hil.estimation.friction import FrictionFit, fit_friction
-from hil.jobs.simbench import BenchRoutine
+from hil.jobs.simbench import BenchRoutine, routine_supervisor
 from hil.runtime.supervisor import Supervisor
 from hil.safety.config import SafetyConfig
 
@@ -132,11 +132,8 @@ def sweep_command(settings: FrictionSettings, rate_hz: float) -> tuple[np.ndarra
 
 def sweep_supervisor(safety: SafetyConfig | None, settings: FrictionSettings, rate_hz: float) -> Supervisor:
     """The run's limits, positions checked against the sweep's travel from where it starts."""
-    cfg = safety if safety is not None else SafetyConfig()
-    lim = cfg.limits.model_copy(update={
-        "position_min_rad": -(settings.travel_rad + SWEEP_OPEN_MARGIN_RAD),
-        "position_max_rad": SWEEP_TRAVEL_MARGIN_RAD})
-    return Supervisor(cfg.model_copy(update={"limits": lim}), rate_hz)
+    return routine_supervisor(safety, rate_hz, position_min_rad=-(settings.travel_rad + SWEEP_OPEN_MARGIN_RAD),
+                              position_max_rad=SWEEP_TRAVEL_MARGIN_RAD)
 
 
 class FrictionSweep(BenchRoutine):

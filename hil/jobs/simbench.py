@@ -67,15 +67,21 @@ class ZeroResult:
     source: str = ""   # a zero file it was read from (hil.jobs.zerofile); "" = found now
 
 
+def routine_supervisor(safety: SafetyConfig | None, rate_hz: float, **position_limits: float) -> Supervisor:
+    """The supervisor of a bench routine (the zeroing, the friction sweep): the run's limits
+    (force, torque, rates, link), but positions (``position_min_rad``, ``position_max_rad``)
+    checked against the routine's own travel from where it starts (before zeroing the run's
+    joint frame is not known yet)."""
+    cfg = safety if safety is not None else SafetyConfig()
+    lim = cfg.limits.model_copy(update=position_limits)
+    return Supervisor(cfg.model_copy(update={"limits": lim}), rate_hz)
+
+
 def zero_supervisor(safety: SafetyConfig | None, settings: ZeroSettings,
                     rate_hz: float) -> Supervisor:
-    """The supervisor of a contact search: the run's limits (force, torque, rates, link),
-    but positions are checked against the search's own travel, from where it starts
-    (before zeroing the run's joint frame is not known yet)."""
-    cfg = safety if safety is not None else SafetyConfig()
-    lim = cfg.limits.model_copy(update={
-        "position_max_rad": settings.max_travel_rad + ZERO_TRAVEL_MARGIN_RAD})
-    return Supervisor(cfg.model_copy(update={"limits": lim}), rate_hz)
+    """The supervisor of a contact search (:func:`routine_supervisor`): closing by up to its travel."""
+    return routine_supervisor(safety, rate_hz,
+                              position_max_rad=settings.max_travel_rad + ZERO_TRAVEL_MARGIN_RAD)
 
 
 class BenchRoutine:
