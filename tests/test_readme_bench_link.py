@@ -7,8 +7,10 @@ no watchdog, no rate (the link file's 1000 Hz; ``--rate-hz 2000`` on the capture
 2 kHz case, the replays follow their demonstrations). The host learns that the amplifier
 is simulated, sets its sample and period and takes the simulated-link timeout profile.
 
-CI runs each case once (``HIL_README_REPEAT`` repeats the matrix; the 10-in-a-row figure
-is in docs/bench-procedure.md).
+By default each link runs once, slcan at 1 kHz and socketcand at 2 kHz (every link and every
+rate, in about 2 of the 4 minutes the whole matrix takes); ``HIL_README_MATRIX=full`` runs all
+four link x rate cases, ``HIL_README_REPEAT`` repeats them (the 10-in-a-row figure is in
+docs/bench-procedure.md).
 """
 
 from __future__ import annotations
@@ -29,6 +31,11 @@ from hil.recording.analysis import rmse_summary
 
 HIL = shutil.which("hil", path=str(Path(sys.executable).parent)) or "hil"
 REPEAT = int(os.environ.get("HIL_README_REPEAT", "1"))
+FULL_MATRIX = os.environ.get("HIL_README_MATRIX", "") == "full"
+# (serve, link, rate): the diagonal of links x rates, or all of it
+CASES = [(serve, link, rate) for serve, link in (("slcan", "slcan-pty"), ("socketcand", "socketcand"))
+         for rate in (1000, 2000)
+         if FULL_MATRIX or (serve, rate) in (("slcan", 1000), ("socketcand", 2000))]
 # What every step of the table runs after `--link ... --channel ...` (columns 2 and 3).
 STEPS = [
     ["zero", "--sample", "balloons", "--gap-rad", "0.1"],
@@ -92,8 +99,7 @@ def in_process(tmp_path_factory):
 
 @pytest.mark.slow
 @pytest.mark.timeout(1800)
-@pytest.mark.parametrize("rate", [1000, 2000])
-@pytest.mark.parametrize("serve,link", [("slcan", "slcan-pty"), ("socketcand", "socketcand")])
+@pytest.mark.parametrize("serve,link,rate", CASES, ids=[f"{s}-{li}-{r}" for s, li, r in CASES])
 def test_readme_table_over_a_separate_sim_amp(tmp_path, in_process, serve, link, rate):
     for i in range(REPEAT):
         d = tmp_path / f"run{i}"
