@@ -13,6 +13,8 @@ taken out in turn:
 - ``true force``: the plant's contact force through the same Q(s)^2 in place of the RFOB's;
 - ``true position``: the regressors x'_f, x_f from the plant's true angle in place of the
   edge-timed encoder position;
+- ``true velocity``: only x'_f from the plant's true angle, x_f and the force as the estimator
+  has them (where the soft force samples' K is lost, docs/excitation.md "Other draws");
 - ``true both``: both.
 
 Each of the four is fitted with the curvature prior (``quad_ridge_rad``) as configured and with
@@ -44,7 +46,7 @@ from hil.sim.plant import plant_measured_position, plant_step
 from hil.sim.samples import Sample
 
 RATE_HZ = 10_000.0
-SOURCES = ("estimator", "true force", "true position", "true both")
+SOURCES = ("estimator", "true force", "true position", "true velocity", "true both")
 
 
 @njit(cache=True)
@@ -108,6 +110,7 @@ def decompose(sample: Sample, experiment: str, scale: float = 0.001, settings: d
            "online": {"k_error": float(r["k"]) / k_true - 1.0, "d_error": float(r["d"]) / d_true - 1.0}}
     signals = {"estimator": (est_v, est_x, est_y), "true force": (est_v, est_x, true_y[ticks]),
                "true position": (true_v[ticks], true_x[ticks], est_y),
+               "true velocity": (true_v[ticks], est_x, est_y),
                "true both": (true_v[ticks], true_x[ticks], true_y[ticks])}
     quad4 = float(curvature_prior4(r))   # the prior's weight as the estimator had it in this tick's solve
     for name in SOURCES:
