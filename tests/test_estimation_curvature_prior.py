@@ -90,3 +90,18 @@ def test_k_within_5_percent_on_11_of_the_12_study_samples_and_the_miss_is_the_so
     assert set(misses) == {("force", 0.9)}, misses
     e, s = study[("position", 1.74)]
     assert abs(decompose(s, e, settings={"quad_ridge_fade_s": 0.0})["online"]["k_error"]) > 0.055
+
+
+@pytest.mark.slow
+@pytest.mark.timeout(600)
+def test_the_soft_damped_miss_needs_both_the_force_and_the_velocity(study):
+    """The K miss of the soft, heavily damped force sample (0.90 N m/rad, d 0.038; +7.9%): what
+    the encoder costs it is all in the velocity regressor (x'_f alone from the plant's angle gives
+    the K of the true position to 0.1 point), and neither the true force nor the true velocity
+    alone brings it within 5%; both do (docs/excitation.md, "Other draws")."""
+    e, s = study[("force", 0.9)]
+    r = decompose(s, e)
+    k = {n: r[f"{n}, prior"]["k_error"] for n in SOURCES}
+    assert k["true velocity"] == pytest.approx(k["true position"], abs=0.001)   # measured +5.6 / +5.6%
+    assert k["estimator"] > 0.05 and k["true force"] > 0.05 and k["true velocity"] > 0.05  # +7.9, +6.7, +5.6%
+    assert abs(k["true both"]) < 0.03                                            # measured +1.8%
