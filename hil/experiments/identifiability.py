@@ -17,7 +17,7 @@ taken out in turn:
   has them (where the soft force samples' K is lost, docs/excitation.md "Other draws");
 - ``true both``: both.
 
-Each of the four is fitted with the curvature prior (``quad_ridge_rad``) as configured and with
+Each source is fitted with the curvature prior (``quad_ridge_rad``) as configured and with
 none. The same weights, transient term and D prior in all. Printed: K error against the true
 tangent and D error against the sample's damping, in %.
 
