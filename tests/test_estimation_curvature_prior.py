@@ -10,7 +10,8 @@ import math
 import numpy as np
 import pytest
 
-from hil.control.config import load_gains
+from hil.control.config import load_gains, with_estimator
+from hil.errors import UsageError
 from hil.estimation.impedance import ImpedanceEstimator
 from hil.experiments.estimator_study import study_samples
 from hil.experiments.identifiability import SOURCES, decompose
@@ -105,3 +106,22 @@ def test_the_soft_damped_miss_needs_both_the_force_and_the_velocity(study):
     assert k["true velocity"] == pytest.approx(k["true position"], abs=0.001)   # measured +5.6 / +5.6%
     assert k["estimator"] > 0.05 and k["true force"] > 0.05 and k["true velocity"] > 0.05  # +7.9, +6.7, +5.6%
     assert abs(k["true both"]) < 0.03                                            # measured +1.8%
+
+
+@pytest.mark.slow
+@pytest.mark.timeout(600)
+def test_one_further_q_stage_brings_the_soft_damped_sample_within_5_percent(study):
+    """estimator.regressor_stages = 1 (not the default): the same Q(s) once more on the force and
+    the regressors. The soft damped force sample's K goes from +7.9% to within 5% (measured +1.5%),
+    its D within 25% (-3%); the refit of its window still equals the online estimate."""
+    e, s = study[("force", 0.9)]
+    r = decompose(s, e, settings={"regressor_stages": 1})
+    assert abs(r["online"]["k_error"]) < 0.05 and abs(r["online"]["d_error"]) < 0.25, r["online"]
+    for q in ("k_error", "d_error"):
+        assert r["estimator, prior"][q] == pytest.approx(r["online"][q], abs=1e-9)
+    assert load_gains().estimator.regressor_stages == 0   # the shipped estimator is unchanged
+
+
+def test_regressor_stages_outside_0_to_2_is_refused_in_one_line():
+    with pytest.raises(UsageError, match=r"regressor_stages: Input should be less than or equal to 2, got 3"):
+        with_estimator(load_gains(), "contact", regressor_stages=3)

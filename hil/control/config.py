@@ -102,6 +102,9 @@ class EstimatorConfig(StrictModel):
     # periods between a torque's computation and its action at the bench (configs/motor.toml's
     # actuation_delay_periods, as identified): the RFOB force is aligned with it; 0: as the RFOB has it
     actuation_delay_periods: int = Field(1, ge=0, le=1)
+    # further Q(s) stages on the fitted force and regressors (all alike, so the model holds):
+    # they average the edge-timed velocity's tick-quantized edges; 0: none
+    regressor_stages: int = Field(0, ge=0, le=2)
 
     @property
     def fit_window_key(self) -> str:
@@ -124,7 +127,8 @@ class EstimatorConfig(StrictModel):
             "highpass_hz",
             "md_memory_s", "md_carry_s", "md_min_s", "md_every", "md_skip_s", "quad_ridge_rad", "quad_ridge_fade_s",
             "d_ridge_rad_s",
-            "friction_doubt_rad_s", "force_noise_nm", "encoder_step_rad", "transient_term", "actuation_delay_periods")}
+            "friction_doubt_rad_s", "force_noise_nm", "encoder_step_rad", "transient_term", "actuation_delay_periods",
+            "regressor_stages")}
 
 
 class AdaptationConfig(StrictModel):

@@ -137,6 +137,10 @@ CONTACT_FIELDS = [
     ("act_delay", "i8"),         # 1: the RFOB force is aligned with one period of actuation delay
     ("dq", "f8"),                # Q of the RFOB's torque step (that alignment) ...
     ("tau_last", "f8"),          # ... from the torque it was given the tick before
+    ("xq_stages", "i8"),         # further Q stages on the fitted force and regressors (0-2)
+    ("xq_y1", "f8"), ("xq_a1", "f8"), ("xq_v1", "f8"), ("xq_x1", "f8"),
+    ("xq_y2", "f8"), ("xq_a2", "f8"), ("xq_v2", "f8"), ("xq_x2", "f8"),
+    ("x_tangent", "f8"),         # the position K is the tangent at: x_f before those stages
 ]
 
 METHOD_PAPER = 0
@@ -152,7 +156,8 @@ def init_contact(r, method: str, period_s: float, *, contact_on_nm: float, conta
                  rfob_inertia_kgm2: float = 0.0, rfob_coulomb_nm: float = 0.0,
                  rfob_smoothing_rad_s: float = 0.01, friction_doubt_rad_s: float = 0.0,
                  force_noise_nm: float = 0.001, encoder_step_rad: float = 0.0, transient_term: bool = False,
-                 actuation_delay_periods: int = 0, quad_ridge_fade_s: float = 0.0) -> None:
+                 actuation_delay_periods: int = 0, quad_ridge_fade_s: float = 0.0,
+                 regressor_stages: int = 0) -> None:
     """Write the contact settings into the estimator record ``r`` (one row)."""
     r["method"] = METHODS[method]
     r["contact_on_nm"] = contact_on_nm
@@ -189,6 +194,9 @@ def init_contact(r, method: str, period_s: float, *, contact_on_nm: float, conta
     if actuation_delay_periods not in (0, 1):
         raise ValueError(f"actuation_delay_periods {actuation_delay_periods}: 0 or 1")
     r["act_delay"] = actuation_delay_periods
+    if regressor_stages not in (0, 1, 2):
+        raise ValueError(f"regressor_stages {regressor_stages}: 0, 1 or 2")
+    r["xq_stages"] = regressor_stages
 
 
 @njit(cache=True)
@@ -505,6 +513,24 @@ def contact_step(r, ring, normal, rhs, work, p0, p1, p2, y, force_nm, position_r
         # D toward zero and bias K (errors in the variables). The corrections above stay on the
         # reading: they undo what the RFOB computed from it.
         r.z1, r.z2, p0, p1, p2 = cascade_step(r.a, r.g, edge_timed_position(r, position_rad), r.z1, r.z2)
+    r.x_tangent = p2  # K is the tangent here: the stages below would put it 1/g later each
+    if r.xq_stages > 0:
+        # further Q stages on the force and the regressors alike (the linear model holds for the
+        # filtered signals): they average the edge-timed velocity's tick-quantized edges, which
+        # otherwise dilute D and bias K (docs/excitation.md, "Other draws"); not the default
+        a = r.a
+        b = 1.0 - a
+        r.xq_y1 = a * r.xq_y1 + b * y
+        r.xq_a1 = a * r.xq_a1 + b * p0
+        r.xq_v1 = a * r.xq_v1 + b * p1
+        r.xq_x1 = a * r.xq_x1 + b * p2
+        y, p0, p1, p2 = r.xq_y1, r.xq_a1, r.xq_v1, r.xq_x1
+        if r.xq_stages > 1:
+            r.xq_y2 = a * r.xq_y2 + b * y
+            r.xq_a2 = a * r.xq_a2 + b * p0
+            r.xq_v2 = a * r.xq_v2 + b * p1
+            r.xq_x2 = a * r.xq_x2 + b * p2
+            y, p0, p1, p2 = r.xq_y2, r.xq_a2, r.xq_v2, r.xq_x2
     if detect_contact(r, force_nm):
         _restart(r, ring, normal, rhs, _onset_samples(r, ring) if r.in_contact == 1 else 0)
         r.step_run = 0
@@ -561,7 +587,7 @@ def contact_step(r, ring, normal, rhs, work, p0, p1, p2, y, force_nm, position_r
         m = r.md_m
         d = r.md_d
         d_weight2 = 1.0  # the band's D weighs as a 1 rad/s spread of x': it dominates the window's
-    return _solve_tangent(r, normal, rhs, work, m, d, p2, d_weight2)
+    return _solve_tangent(r, normal, rhs, work, m, d, r.x_tangent, d_weight2)
 
 
 @njit(cache=True)

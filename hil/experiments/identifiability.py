@@ -101,6 +101,9 @@ def decompose(sample: Sample, experiment: str, scale: float = 0.001, settings: d
     a = float(r["a"])
     _, true_v, true_x = _cascade(x_true, float(r["g"]), a)
     true_y = lowpass(lowpass(f_true, a), a)
+    true_x_tangent = float(true_x[-1])           # K is the tangent at x_f before the further stages
+    for _ in range(int(r["xq_stages"])):         # estimator.regressor_stages: the same Q stages on all
+        true_v, true_x, true_y = lowpass(true_v, a), lowpass(true_x, a), lowpass(true_y, a)
     k_idx = int(r["tr_next"]) - count + np.arange(count)
     tr_col = np.where(k_idx < int(r["tr_len"]), a ** np.maximum(k_idx, 0), 0.0) if r["tr_active"] == 1 else None
     k_true = float(tangent[-1])   # at the estimate's tick, as estimator_study reads it
@@ -113,10 +116,14 @@ def decompose(sample: Sample, experiment: str, scale: float = 0.001, settings: d
                "true velocity": (true_v[ticks], est_x, est_y),
                "true both": (true_v[ticks], true_x[ticks], true_y[ticks])}
     quad4 = float(curvature_prior4(r))   # the prior's weight as the estimator had it in this tick's solve
+    # the tangent's position: the estimator's own where its x_f is used, the plant's where it is not
+    x_tangent = {"estimator": float(r["x_tangent"]), "true force": float(r["x_tangent"]),
+                 "true position": true_x_tangent, "true velocity": float(r["x_tangent"]),
+                 "true both": true_x_tangent}
     for name in SOURCES:
         v, x, y = signals[name]
         for prior, q4 in (("prior", quad4), ("no prior", 0.0)):
-            d, k = _fit(v, x, sw, y, x[-1], tr_col, float(r["d_ridge2"]), q4)
+            d, k = _fit(v, x, sw, y, x_tangent[name], tr_col, float(r["d_ridge2"]), q4)
             out[f"{name}, {prior}"] = {"k_error": k / k_true - 1.0, "d_error": d / d_true - 1.0}
     return out
 
