@@ -138,8 +138,7 @@ CONTACT_FIELDS = [
     ("dq", "f8"),                # Q of the RFOB's torque step (that alignment) ...
     ("tau_last", "f8"),          # ... from the torque it was given the tick before
     ("xq_stages", "i8"),         # further Q stages on the fitted force and regressors (0-2)
-    ("xq_y1", "f8"), ("xq_a1", "f8"), ("xq_v1", "f8"), ("xq_x1", "f8"),
-    ("xq_y2", "f8"), ("xq_a2", "f8"), ("xq_v2", "f8"), ("xq_x2", "f8"),
+    ("xq", "f8", (2, 4)),        # their states, one row per stage: y, x''_f, x'_f, x_f
     ("x_tangent", "f8"),         # the position K is the tangent at: x_f before those stages
 ]
 
@@ -520,17 +519,13 @@ def contact_step(r, ring, normal, rhs, work, p0, p1, p2, y, force_nm, position_r
         # otherwise dilute D and bias K (docs/excitation.md, "Other draws"); not the default
         a = r.a
         b = 1.0 - a
-        r.xq_y1 = a * r.xq_y1 + b * y
-        r.xq_a1 = a * r.xq_a1 + b * p0
-        r.xq_v1 = a * r.xq_v1 + b * p1
-        r.xq_x1 = a * r.xq_x1 + b * p2
-        y, p0, p1, p2 = r.xq_y1, r.xq_a1, r.xq_v1, r.xq_x1
-        if r.xq_stages > 1:
-            r.xq_y2 = a * r.xq_y2 + b * y
-            r.xq_a2 = a * r.xq_a2 + b * p0
-            r.xq_v2 = a * r.xq_v2 + b * p1
-            r.xq_x2 = a * r.xq_x2 + b * p2
-            y, p0, p1, p2 = r.xq_y2, r.xq_a2, r.xq_v2, r.xq_x2
+        for stage in range(r.xq_stages):
+            q = r.xq[stage]
+            q[0] = a * q[0] + b * y
+            q[1] = a * q[1] + b * p0
+            q[2] = a * q[2] + b * p1
+            q[3] = a * q[3] + b * p2
+            y, p0, p1, p2 = q[0], q[1], q[2], q[3]
     if detect_contact(r, force_nm):
         _restart(r, ring, normal, rhs, _onset_samples(r, ring) if r.in_contact == 1 else 0)
         r.step_run = 0

@@ -111,19 +111,17 @@ def decompose(sample: Sample, experiment: str, scale: float = 0.001, settings: d
     out = {"experiment": experiment, "k": sample.stiffness_at_ref_nm_per_rad, "b": sample.hardening_per_rad,
            "d": d_true, "window_s": count / RATE_HZ, "span_rad": float(np.ptp(x_true[ticks])),
            "online": {"k_error": float(r["k"]) / k_true - 1.0, "d_error": float(r["d"]) / d_true - 1.0}}
-    signals = {"estimator": (est_v, est_x, est_y), "true force": (est_v, est_x, true_y[ticks]),
-               "true position": (true_v[ticks], true_x[ticks], est_y),
-               "true velocity": (true_v[ticks], est_x, est_y),
-               "true both": (true_v[ticks], true_x[ticks], true_y[ticks])}
+    # x_f with the position K is the tangent at: the estimator's own, or the plant's, before the stages
+    est_xt, true_xt = (est_x, float(r["x_tangent"])), (true_x[ticks], true_x_tangent)
+    signals = {"estimator": (est_v, est_xt, est_y), "true force": (est_v, est_xt, true_y[ticks]),
+               "true position": (true_v[ticks], true_xt, est_y),
+               "true velocity": (true_v[ticks], est_xt, est_y),
+               "true both": (true_v[ticks], true_xt, true_y[ticks])}
     quad4 = float(curvature_prior4(r))   # the prior's weight as the estimator had it in this tick's solve
-    # the tangent's position: the estimator's own where its x_f is used, the plant's where it is not
-    x_tangent = {"estimator": float(r["x_tangent"]), "true force": float(r["x_tangent"]),
-                 "true position": true_x_tangent, "true velocity": float(r["x_tangent"]),
-                 "true both": true_x_tangent}
     for name in SOURCES:
-        v, x, y = signals[name]
+        v, (x, x0), y = signals[name]
         for prior, q4 in (("prior", quad4), ("no prior", 0.0)):
-            d, k = _fit(v, x, sw, y, x_tangent[name], tr_col, float(r["d_ridge2"]), q4)
+            d, k = _fit(v, x, sw, y, x0, tr_col, float(r["d_ridge2"]), q4)
             out[f"{name}, {prior}"] = {"k_error": k / k_true - 1.0, "d_error": d / d_true - 1.0}
     return out
 
